@@ -1,0 +1,203 @@
+"""Independent re-check of an SOS certificate (never repairs it).
+
+For a decision vector ``x`` returned by a solver, :func:`check_certificate` rebuilds every identity of the
+program with plain :class:`~nnsos.poly.polynomial.Polynomial` arithmetic from the construction trees (not
+from the sparse matrices the solver saw) and decides whether the numbers *prove* the identities:
+
+1. **Multiplier blocks** (Gram blocks that are not an identity's remainder) must be PSD. A block whose
+   computed smallest eigenvalue is below the eigenvalue error bound ``delta = 2 s eps ||Q||_F`` is lifted to
+   ``Q + t I`` with ``t = delta - lambda_min``, which is provably PSD; the lift changes the identities and so
+   enters their residuals below. Non-negative scalars are likewise raised to 0. Each lift is reported.
+2. **Residual.** For an SOS identity ``p(x) = nu^T Q nu`` the residual ``r = p - nu^T Q nu`` is computed
+   together with the sum of absolute contributions per monomial, which bounds the rounding error of the
+   computation (``gamma_K * |contributions|``).
+3. **Confinement and margin.** Residual on monomials outside ``{nu_i nu_j}`` must be zero up to that
+   rounding bound. Inside, ``r = nu^T R nu`` for a matrix ``R`` built by placing each coefficient on one
+   pair ``(i, j)``; the identity is *sound* when ``lambda_min(Q) - eig_err(Q) > ||R||_F >= ||R||_2``, since
+   then ``p = nu^T (Q + R) nu`` with ``Q + R`` PSD.
+4. Zero identities must vanish up to rounding; scalar inequalities must hold with the rounding bound.
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from nnsos.poly.basis import contains_rows, gram_support
+from nnsos.poly.polynomial import Polynomial
+from nnsos.sos.program import SOSProgram, smat
+
+EPS = float(np.finfo(float).eps)
+ROUNDING_K = 10_000  # generous bound on the length of any accumulation in an identity
+
+
+def _gamma(k: int) -> float:
+    return k * EPS / (1 - k * EPS)
+
+
+@dataclass
+class IdentityCheck:
+    """Check of one constraint."""
+
+    name: str
+    kind: str
+    sound: bool
+    residual_max: float
+    rounding_bound: float
+    outside_support_max: float = 0.0
+    gram_min_eig: float | None = None
+    margin_needed: float | None = None
+    reason: str = ""
+
+
+@dataclass
+class CertificateReport:
+    """Outcome of :func:`check_certificate`; ``sound`` only if every identity is proven."""
+
+    sound: bool
+    residual_max: float
+    gram_min_eig: float | None
+    identities: list[IdentityCheck] = field(default_factory=list)
+    multiplier_min_eig: float | None = None
+    lifts: dict[str, float] = field(default_factory=dict)
+    reason: str = ""
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary."""
+        d = asdict(self)
+        d["identities"] = [asdict(i) for i in self.identities]
+        return d
+
+
+def _eig_err(q: np.ndarray) -> float:
+    return 2.0 * q.shape[0] * EPS * float(np.linalg.norm(q))
+
+
+def _lifted_values(program: SOSProgram, x: np.ndarray) -> tuple[np.ndarray, dict[int, np.ndarray], dict[str, float], float | None]:
+    """Decision values with multiplier blocks made provably PSD and non-negative scalars clipped."""
+    x = x.copy()
+    lifts: dict[str, float] = {}
+    grams: dict[int, np.ndarray] = {}
+    mult_min = None
+    for var in program.variables:
+        if var.kind == "nonneg":
+            seg = x[var.start: var.start + var.length]
+            if np.any(seg < 0):
+                lifts[var.name] = float(-seg.min())
+                x[var.start: var.start + var.length] = np.maximum(seg, 0.0)
+    for blk in program.blocks:
+        q = smat(x[blk.offset: blk.offset + blk.nsvec], blk.size)
+        if not blk.remainder:
+            lam = float(np.linalg.eigvalsh(q)[0])
+            mult_min = lam if mult_min is None else min(mult_min, lam)
+            delta = _eig_err(q)
+            if lam < delta:
+                t = delta - lam
+                q = q + t * np.eye(blk.size)
+                lifts[blk.name] = lifts.get(blk.name, 0.0) + t
+        grams[blk.id] = q
+    return x, grams, lifts, mult_min
+
+
+def _residual_matrix(basis: np.ndarray, exps: np.ndarray, mags: np.ndarray) -> np.ndarray:
+    """Symmetric ``R`` with ``nu^T R nu`` having coefficient magnitudes ``mags`` on ``exps`` (diagonal first)."""
+    s, n = basis.shape
+    r = np.zeros((s, s))
+    pair_exps = (basis[:, None, :] + basis[None, :, :]).reshape(s * s, n)
+    ii, jj = np.divmod(np.arange(s * s), s)
+    upper = ii <= jj
+    pair_exps, ii, jj = pair_exps[upper], ii[upper], jj[upper]
+    order = np.argsort(ii != jj, kind="stable")  # prefer diagonal placements
+    pair_exps, ii, jj = pair_exps[order], ii[order], jj[order]
+    lookup: dict[bytes, tuple[int, int]] = {}
+    for e, i, j in zip(pair_exps, ii, jj):
+        lookup.setdefault(e.tobytes(), (int(i), int(j)))
+    for e, m in zip(exps, mags):
+        i, j = lookup[np.ascontiguousarray(e).tobytes()]
+        if i == j:
+            r[i, i] += m
+        else:
+            r[i, j] += m / 2
+            r[j, i] += m / 2
+    return r
+
+
+def check_certificate(program: SOSProgram, x: np.ndarray | None) -> CertificateReport:
+    """Re-check all identities of ``program`` at decision vector ``x``; see the module docstring."""
+    if x is None or not np.all(np.isfinite(x)):
+        return CertificateReport(False, float("inf"), None, reason="no finite solution to check")
+    xl, grams, lifts, mult_min = _lifted_values(program, np.asarray(x, dtype=float))
+    provider = grams.__getitem__
+    abs_provider = lambda k: np.abs(grams[k])  # noqa: E731
+    checks: list[IdentityCheck] = []
+    for con in program.constraints:
+        value = con.expr.expr.evaluate(xl, provider)
+        absval = con.expr.expr.evaluate(np.abs(xl), abs_provider, absolute=True)
+        if con.kind == "sos":
+            blk = con.block
+            q = grams[blk.id]
+            gram_poly = _gram_poly(blk.basis, q)
+            resid = value - gram_poly
+            total = absval + _gram_poly(blk.basis, np.abs(q))
+            checks.append(_check_sos(con.name, blk.basis, q, resid, total))
+        elif con.kind == "nonneg":
+            v = value.coefficient([0] * program.nvars)
+            bound = _gamma(ROUNDING_K) * absval.coefficient([0] * program.nvars)
+            ok = v >= bound
+            checks.append(IdentityCheck(con.name, "nonneg", ok, 0.0, bound,
+                                        reason="" if ok else f"scalar inequality violated: value {v:.3g}"))
+        else:
+            bound = _gamma(ROUNDING_K) * absval.max_abs_coef()
+            rmax = value.max_abs_coef()
+            ok = rmax <= bound
+            checks.append(IdentityCheck(con.name, "zero", ok, rmax, bound,
+                                        reason="" if ok else f"identity residual {rmax:.3g} exceeds rounding bound {bound:.3g}"))
+    sos_eigs = [c.gram_min_eig for c in checks if c.gram_min_eig is not None]
+    bad = [c for c in checks if not c.sound]
+    reason = "; ".join(f"{c.name}: {c.reason}" for c in bad[:3])
+    return CertificateReport(not bad, max((c.residual_max for c in checks), default=0.0),
+                             min(sos_eigs) if sos_eigs else None, checks, mult_min, lifts, reason)
+
+
+def _gram_poly(basis: np.ndarray, q: np.ndarray) -> Polynomial:
+    s, n = basis.shape
+    return Polynomial.from_terms((basis[:, None, :] + basis[None, :, :]).reshape(s * s, n), q.ravel(), nvars=n)
+
+
+def _check_sos(name: str, basis: np.ndarray, q: np.ndarray, resid: Polynomial, total: Polynomial) -> IdentityCheck:
+    """Confinement and PSD-margin test for one SOS identity."""
+    bound_all = _gamma(ROUNDING_K) * total.coefs
+    support = gram_support(basis)
+    # every monomial that received any contribution may carry rounding error
+    inside_total = contains_rows(support, total.exps)
+    r_at_total = _coefs_on(resid, total.exps)
+    extra = ~contains_rows(total.exps, resid.exps)  # residual terms without contributions (cannot happen)
+    outside = np.abs(r_at_total[~inside_total]) - bound_all[~inside_total]
+    out_max = float(np.abs(r_at_total[~inside_total]).max(initial=0.0))
+    lam = float(np.linalg.eigvalsh(q)[0])
+    rmax = resid.max_abs_coef()
+    if np.any(outside > 0) or np.any(extra):
+        return IdentityCheck(name, "sos", False, rmax, float(bound_all.max(initial=0.0)), out_max, lam, None,
+                             f"residual {out_max:.3g} on monomials outside the Gram support of the remainder")
+    mags = np.abs(r_at_total[inside_total]) + bound_all[inside_total]
+    rmat = _residual_matrix(basis, total.exps[inside_total], mags)
+    need = float(np.linalg.norm(rmat)) + _eig_err(q)
+    ok = lam > need
+    reason = "" if ok else f"remainder Gram min eigenvalue {lam:.3g} does not cover residual bound {need:.3g}"
+    return IdentityCheck(name, "sos", ok, rmax, float(bound_all.max(initial=0.0)), out_max, lam, need, reason)
+
+
+def _coefs_on(poly: Polynomial, exps: np.ndarray) -> np.ndarray:
+    """Coefficients of ``poly`` on the rows ``exps`` (0 where absent), vectorised."""
+    out = np.zeros(exps.shape[0])
+    if poly.nterms == 0 or exps.shape[0] == 0:
+        return out
+    both = np.vstack([poly.exps, exps])
+    _, inv = np.unique(both, axis=0, return_inverse=True)
+    inv = inv.ravel()
+    pos = {int(k): i for i, k in enumerate(inv[: poly.nterms])}
+    for j, k in enumerate(inv[poly.nterms:]):
+        i = pos.get(int(k))
+        if i is not None:
+            out[j] = poly.coefs[i]
+    return out

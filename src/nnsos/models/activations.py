@@ -1,0 +1,245 @@
+"""Activation functions: numeric forward pass and exact semialgebraic graph.
+
+Each :class:`Activation` describes the graph ``{(v, y) : y = phi(v)}`` of a scalar activation by polynomial
+inequalities ``g >= 0`` and equalities ``h = 0`` in the pre-activation ``v``, the output ``y`` and, where
+needed, auxiliary lifting variables (``n_aux`` per neuron). ``redundant`` lists inequalities that the
+graph already implies (e.g. ``1 - y^2 >= 0`` for the tanh approximation); adding them keeps the SOS
+programs strictly feasible (see ../shared/PROTOTYPE-FINDINGS.md) without changing the set.
+
+Graphs from the paper: ReLU (``eq:SingleReLUSemialgebraicSet``), the softplus approximation
+``eq:softplusSAapprox`` and the tanh approximation ``eq:tanhSAapprox``. Register new activations with
+:func:`register_activation`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+import numpy as np
+
+from nnsos.errors import InputError
+from nnsos.poly.polynomial import Polynomial
+
+
+@dataclass(frozen=True)
+class ActivationGraph:
+    """Polynomial description of one neuron's graph."""
+
+    ineq: list[Polynomial]
+    eq: list[Polynomial]
+    redundant: list[Polynomial] = field(default_factory=list)
+
+
+class Activation:
+    """Base class; subclasses set ``name`` and implement ``forward`` and ``graph``."""
+
+    name: ClassVar[str] = ""
+    n_aux: ClassVar[int] = 0
+
+    def forward(self, v: np.ndarray) -> np.ndarray:
+        """Numeric activation, elementwise."""
+        raise NotImplementedError
+
+    def derivative(self, v: np.ndarray) -> np.ndarray:
+        """Elementwise derivative (one-sided where not differentiable), for linearisation."""
+        h = 1e-7
+        return (self.forward(v + h) - self.forward(v - h)) / (2 * h)
+
+    def aux_values(self, v: np.ndarray) -> np.ndarray:
+        """Values of the auxiliary lifting variables for pre-activations ``v``, shape ``(len(v), n_aux)``."""
+        return np.zeros((np.size(v), 0))
+
+    def graph(self, v: Polynomial, y: Polynomial, aux: list[Polynomial]) -> ActivationGraph:
+        """Constraints in terms of the pre-activation polynomial ``v`` and output variable ``y``."""
+        raise NotImplementedError
+
+    @property
+    def is_identity(self) -> bool:
+        """Identity neurons are eliminated by the closed-loop model."""
+        return False
+
+    def params(self) -> dict:
+        """Parameters, for serialisation."""
+        return {}
+
+
+class Identity(Activation):
+    """``y = v``."""
+
+    name = "identity"
+
+    def forward(self, v):
+        return np.asarray(v, dtype=float)
+
+    def derivative(self, v):
+        return np.ones_like(np.asarray(v, dtype=float))
+
+    def graph(self, v, y, aux):
+        return ActivationGraph([], [y - v])
+
+    @property
+    def is_identity(self) -> bool:
+        return True
+
+
+class ReLU(Activation):
+    """``y = max(v, 0)``: ``y >= 0, y - v >= 0, y (y - v) = 0`` (eq:SingleReLUSemialgebraicSet)."""
+
+    name = "relu"
+
+    def forward(self, v):
+        return np.maximum(np.asarray(v, dtype=float), 0.0)
+
+    def derivative(self, v):
+        return (np.asarray(v) > 0).astype(float)
+
+    def graph(self, v, y, aux):
+        return ActivationGraph([y, y - v], [y * (y - v)])
+
+
+@dataclass
+class LeakyReLU(Activation):
+    """``y = max(v, a v)`` for ``0 <= a < 1``: ``y - v >= 0, y - a v >= 0, (y - v)(y - a v) = 0``."""
+
+    slope: float = 0.01
+    name: ClassVar[str] = "leaky_relu"
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.slope < 1.0:
+            raise InputError(f"leaky_relu.slope: expected a value in [0, 1), got {self.slope}")
+
+    def forward(self, v):
+        v = np.asarray(v, dtype=float)
+        return np.maximum(v, self.slope * v)
+
+    def derivative(self, v):
+        return np.where(np.asarray(v) > 0, 1.0, self.slope)
+
+    def graph(self, v, y, aux):
+        return ActivationGraph([y - v, y - self.slope * v], [(y - v) * (y - self.slope * v)])
+
+    def params(self):
+        return {"slope": self.slope}
+
+
+@dataclass
+class Saturation(Activation):
+    """``y = min(max(v, lo), hi)`` (hardtanh for ``lo = -1, hi = 1``).
+
+    Exact graph without lifting: ``y - lo >= 0, hi - y >= 0, (v - y)(y - lo) >= 0, (y - v)(hi - y) >= 0``.
+    """
+
+    lo: float = -1.0
+    hi: float = 1.0
+    name: ClassVar[str] = "saturation"
+
+    def __post_init__(self) -> None:
+        if not self.lo < self.hi:
+            raise InputError(f"saturation: expected lo < hi, got lo={self.lo}, hi={self.hi}")
+
+    def forward(self, v):
+        return np.clip(np.asarray(v, dtype=float), self.lo, self.hi)
+
+    def derivative(self, v):
+        v = np.asarray(v)
+        return ((v > self.lo) & (v < self.hi)).astype(float)
+
+    def graph(self, v, y, aux):
+        return ActivationGraph([y - self.lo, self.hi - y, (v - y) * (y - self.lo), (y - v) * (self.hi - y)], [])
+
+    def params(self):
+        return {"lo": self.lo, "hi": self.hi}
+
+
+@dataclass
+class SoftplusApprox(Activation):
+    """``lambda_sp(v) = v/2 + sqrt(c_sp + v^2/4)`` (eq:softplusSAapprox).
+
+    Graph: ``y >= 0, y - v >= 0, y (y - v) = c_sp``; both inequalities are strict on the graph.
+    """
+
+    c_sp: float = float(np.log(2.0) ** 2)
+    name: ClassVar[str] = "softplus_approx"
+
+    def __post_init__(self) -> None:
+        if not self.c_sp > 0:
+            raise InputError(f"softplus_approx.c_sp: expected a positive value, got {self.c_sp}")
+
+    def forward(self, v):
+        v = np.asarray(v, dtype=float)
+        return v / 2 + np.sqrt(self.c_sp + v * v / 4)
+
+    def derivative(self, v):
+        v = np.asarray(v, dtype=float)
+        return 0.5 + v / (4 * np.sqrt(self.c_sp + v * v / 4))
+
+    def graph(self, v, y, aux):
+        return ActivationGraph([y, y - v], [y * (y - v) - self.c_sp])
+
+    def params(self):
+        return {"c_sp": self.c_sp}
+
+
+@dataclass
+class TanhApprox(Activation):
+    """``lambda_tanh(v) = c v / sqrt(1 + (c v)^2)`` (eq:tanhSAapprox).
+
+    Graph: ``v y >= 0, y^2 (1 + (c v)^2) = (c v)^2``; redundant bound ``1 - y^2 >= 0``.
+    """
+
+    c_tanh: float = 1.0
+    name: ClassVar[str] = "tanh_approx"
+
+    def __post_init__(self) -> None:
+        if not self.c_tanh > 0:
+            raise InputError(f"tanh_approx.c_tanh: expected a positive value, got {self.c_tanh}")
+
+    def forward(self, v):
+        cv = self.c_tanh * np.asarray(v, dtype=float)
+        return cv / np.sqrt(1 + cv * cv)
+
+    def derivative(self, v):
+        cv = self.c_tanh * np.asarray(v, dtype=float)
+        return self.c_tanh / (1 + cv * cv) ** 1.5
+
+    def graph(self, v, y, aux):
+        cv2 = (v * self.c_tanh) ** 2
+        return ActivationGraph([v * y], [y * y * (cv2 + 1.0) - cv2], [1.0 - y * y])
+
+    def params(self):
+        return {"c_tanh": self.c_tanh}
+
+
+ACTIVATIONS: dict[str, type[Activation]] = {}
+
+
+def register_activation(cls: type[Activation]) -> type[Activation]:
+    """Add an activation class to the registry (usable as a decorator)."""
+    if not cls.name:
+        raise InputError(f"activation class {cls.__name__} has no name")
+    ACTIVATIONS[cls.name] = cls
+    return cls
+
+
+for _cls in (Identity, ReLU, LeakyReLU, Saturation, SoftplusApprox, TanhApprox):
+    register_activation(_cls)
+ACTIVATIONS["hardtanh"] = Saturation
+ACTIVATIONS["linear"] = Identity
+
+
+def make_activation(spec: str | dict | Activation) -> Activation:
+    """Build an activation from a name, ``{"name": ..., **params}``, or pass an instance through."""
+    if isinstance(spec, Activation):
+        return spec
+    if isinstance(spec, str):
+        spec = {"name": spec}
+    if not isinstance(spec, dict) or "name" not in spec:
+        raise InputError(f"activation: expected a name or a mapping with 'name', got {spec!r}")
+    params = {k: v for k, v in spec.items() if k != "name"}
+    name = spec["name"]
+    if name not in ACTIVATIONS:
+        raise InputError(f"activation: unknown name {name!r}; known: {', '.join(sorted(ACTIVATIONS))}")
+    try:
+        return ACTIVATIONS[name](**params)
+    except TypeError as exc:
+        raise InputError(f"activation {name!r}: invalid parameters {params}: {exc}") from None

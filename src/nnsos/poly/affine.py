@@ -1,0 +1,258 @@
+"""Polynomials whose coefficients are affine in decision variables.
+
+An :class:`AffinePoly` is ``sum_k (A[k, :] @ x + b[k]) z^{exps[k]}`` for a decision vector ``x``. Invariants:
+``exps`` rows distinct and grlex-sorted; no row with an all-zero ``A`` row and ``b == 0`` (structural zeros
+are dropped, so coefficient matching never emits empty rows).
+
+Every :class:`AffinePoly` also carries an expression tree (:class:`Expr`) recording how it was built. The
+sparse matrices serve the solver; the tree serves the independent certificate check, which rebuilds each
+identity with plain :class:`~nnsos.poly.polynomial.Polynomial` arithmetic from the returned numbers, and
+also computes, for each monomial, the sum of the absolute values of all contributions (for a rigorous
+floating-point error bound).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+import scipy.sparse as sp
+
+from nnsos.errors import PolynomialInvariantError
+from nnsos.poly.polynomial import Polynomial, grlex_order, monomial_images
+
+GramProvider = Callable[[int], np.ndarray]
+
+
+# ---------------------------------------------------------------------------------------------- expressions
+class Expr:
+    """Node of the construction tree of an :class:`AffinePoly`; ``evaluate`` rebuilds it numerically."""
+
+    def evaluate(self, x: np.ndarray, gram: GramProvider, absolute: bool = False) -> Polynomial:
+        """Value at decision vector ``x``; with ``absolute`` every number is replaced by its magnitude."""
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class ConstExpr(Expr):
+    """A fixed polynomial."""
+
+    poly: Polynomial
+
+    def evaluate(self, x, gram, absolute=False):
+        return self.poly.abs_coefs() if absolute else self.poly
+
+
+@dataclass(frozen=True)
+class LinearLeaf(Expr):
+    """``sum_k scale[k] * x[index[k]] * z^{basis[k]}`` (free polynomials, scalars)."""
+
+    basis: np.ndarray
+    index: np.ndarray
+    scale: np.ndarray
+
+    def evaluate(self, x, gram, absolute=False):
+        c = self.scale * x[self.index]
+        return Polynomial.from_terms(self.basis, np.abs(c) if absolute else c, nvars=self.basis.shape[1])
+
+
+@dataclass(frozen=True)
+class GramLeaf(Expr):
+    """``nu^T Q nu`` for Gram block ``block`` on monomial basis ``basis`` (rebuilt from the matrix ``Q``)."""
+
+    basis: np.ndarray
+    block: int
+
+    def evaluate(self, x, gram, absolute=False):
+        q = gram(self.block)
+        q = np.abs(q) if absolute else q
+        s, n = self.basis.shape
+        exps = (self.basis[:, None, :] + self.basis[None, :, :]).reshape(s * s, n)
+        return Polynomial.from_terms(exps, q.ravel(), nvars=n)
+
+
+@dataclass(frozen=True)
+class SumExpr(Expr):
+    """Sum of terms."""
+
+    terms: tuple[Expr, ...]
+
+    def evaluate(self, x, gram, absolute=False):
+        out = None
+        for t in self.terms:
+            v = t.evaluate(x, gram, absolute)
+            out = v if out is None else out + v
+        return out
+
+
+@dataclass(frozen=True)
+class ScaleExpr(Expr):
+    """``factor * term`` for a scalar ``factor``."""
+
+    term: Expr
+    factor: float
+
+    def evaluate(self, x, gram, absolute=False):
+        return self.term.evaluate(x, gram, absolute) * (abs(self.factor) if absolute else self.factor)
+
+
+@dataclass(frozen=True)
+class MulExpr(Expr):
+    """``term * poly`` for a fixed polynomial ``poly``."""
+
+    term: Expr
+    poly: Polynomial
+
+    def evaluate(self, x, gram, absolute=False):
+        p = self.poly.abs_coefs() if absolute else self.poly
+        return self.term.evaluate(x, gram, absolute) * p
+
+
+@dataclass(frozen=True)
+class ComposeExpr(Expr):
+    """``term(subs)``: substitution of fixed polynomials for the variables."""
+
+    term: Expr
+    subs: tuple[Polynomial, ...]
+
+    def evaluate(self, x, gram, absolute=False):
+        subs = [s.abs_coefs() for s in self.subs] if absolute else list(self.subs)
+        return self.term.evaluate(x, gram, absolute).compose(subs)
+
+
+# ---------------------------------------------------------------------------------------------- affine poly
+def _combine(exps: np.ndarray, a: sp.csr_matrix, b: np.ndarray) -> tuple[np.ndarray, sp.csr_matrix, np.ndarray]:
+    """Sum rows with equal exponents, drop structural zeros, sort grlex (vectorised, no per-row loop)."""
+    m, n = exps.shape
+    if m == 0:
+        return exps, a, b
+    uniq, inverse = np.unique(exps, axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    sel = sp.csr_matrix((np.ones(m), (inverse, np.arange(m))), shape=(uniq.shape[0], m))
+    a2 = (sel @ a).tocsr()
+    a2.eliminate_zeros()
+    b2 = sel @ b
+    keep = (np.diff(a2.indptr) > 0) | (b2 != 0)
+    uniq, a2, b2 = uniq[keep], a2[keep], b2[keep]
+    order = grlex_order(uniq)
+    return uniq[order], a2[order], b2[order]
+
+
+class AffinePoly:
+    """Polynomial in ``nvars`` variables with coefficients affine in ``ndec`` decision variables.
+
+    Build instances through :class:`~nnsos.sos.program.SOSProgram` (decision variables) or
+    :meth:`from_poly` (constants); combine them with ``+``, ``-``, ``*`` (by a fixed polynomial or scalar)
+    and :meth:`compose`.
+    """
+
+    __slots__ = ("exps", "A", "b", "expr")
+
+    def __init__(self, exps: np.ndarray, a: sp.csr_matrix, b: np.ndarray, expr: Expr) -> None:
+        if a.shape[0] != exps.shape[0] or b.shape != (exps.shape[0],):
+            raise PolynomialInvariantError(f"inconsistent affine polynomial: {exps.shape[0]} monomials, "
+                                           f"A of shape {a.shape}, b of shape {b.shape}")
+        self.exps, self.A, self.b, self.expr = exps, a.tocsr(), b, expr
+
+    # ----------------------------------------------------------------- constructors
+    @classmethod
+    def from_poly(cls, poly: Polynomial, ndec: int = 0) -> "AffinePoly":
+        """A fixed polynomial (no decision variables)."""
+        return cls(poly.exps.copy(), sp.csr_matrix((poly.nterms, ndec)), poly.coefs.copy(), ConstExpr(poly))
+
+    @classmethod
+    def from_leaf(cls, basis: np.ndarray, index: np.ndarray, scale: np.ndarray, ndec: int, expr: Expr) -> "AffinePoly":
+        """``sum_k scale[k] x[index[k]] z^{basis[k]}`` with possibly repeated monomials (summed)."""
+        k = basis.shape[0]
+        a = sp.csr_matrix((scale, (np.arange(k), index)), shape=(k, ndec))
+        e, a, b = _combine(np.asarray(basis, dtype=np.int64), a, np.zeros(k))
+        return cls(e, a, b, expr)
+
+    # ----------------------------------------------------------------- properties
+    @property
+    def nvars(self) -> int:
+        """Number of polynomial variables."""
+        return self.exps.shape[1]
+
+    @property
+    def ndec(self) -> int:
+        """Number of decision-variable columns."""
+        return self.A.shape[1]
+
+    def decision_indices(self) -> np.ndarray:
+        """Decision variables that occur."""
+        return np.unique(self.A.indices)
+
+    # ----------------------------------------------------------------- arithmetic
+    def _with_cols(self, ndec: int) -> sp.csr_matrix:
+        if self.A.shape[1] == ndec:
+            return self.A
+        a = self.A.copy()
+        a.resize((a.shape[0], ndec))
+        return a
+
+    def __add__(self, other: "AffinePoly | Polynomial | float") -> "AffinePoly":
+        other = self._coerce(other)
+        if other.nvars != self.nvars:
+            raise PolynomialInvariantError(f"cannot add affine polynomials in {self.nvars} and {other.nvars} variables")
+        ndec = max(self.ndec, other.ndec)
+        e, a, b = _combine(np.vstack([self.exps, other.exps]),
+                           sp.vstack([self._with_cols(ndec), other._with_cols(ndec)]).tocsr(),
+                           np.concatenate([self.b, other.b]))
+        return AffinePoly(e, a, b, SumExpr((self.expr, other.expr)))
+
+    __radd__ = __add__
+
+    def _coerce(self, other: "AffinePoly | Polynomial | float") -> "AffinePoly":
+        if isinstance(other, AffinePoly):
+            return other
+        if isinstance(other, Polynomial):
+            return AffinePoly.from_poly(other, self.ndec)
+        return AffinePoly.from_poly(Polynomial.constant(self.nvars, float(other)), self.ndec)
+
+    def __neg__(self) -> "AffinePoly":
+        return self * -1.0
+
+    def __sub__(self, other: "AffinePoly | Polynomial | float") -> "AffinePoly":
+        return self + (-self._coerce(other))
+
+    def __rsub__(self, other: "Polynomial | float") -> "AffinePoly":
+        return (-self) + other
+
+    def __mul__(self, other: "Polynomial | float") -> "AffinePoly":
+        if isinstance(other, AffinePoly):
+            raise PolynomialInvariantError("the product of two affine polynomials is not affine in the decision variables")
+        if not isinstance(other, Polynomial):
+            f = float(other)
+            return AffinePoly(self.exps, self.A * f, self.b * f, ScaleExpr(self.expr, f))
+        if other.nvars != self.nvars:
+            raise PolynomialInvariantError(f"cannot multiply polynomials in {self.nvars} and {other.nvars} variables")
+        k, m = other.nterms, self.exps.shape[0]
+        exps = (other.exps[:, None, :] + self.exps[None, :, :]).reshape(k * m, self.nvars)
+        a = sp.kron(sp.csr_matrix(other.coefs[:, None]), self.A).tocsr()
+        b = np.kron(other.coefs, self.b)
+        e, a, b = _combine(exps, a, b)
+        return AffinePoly(e, a, b, MulExpr(self.expr, other))
+
+    __rmul__ = __mul__
+
+    def compose(self, subs: Sequence[Polynomial]) -> "AffinePoly":
+        """Substitute fixed polynomials (in a common variable space) for the variables."""
+        if len(subs) != self.nvars:
+            raise PolynomialInvariantError(f"compose needs {self.nvars} substitutions, got {len(subs)}")
+        m = subs[0].nvars
+        images = monomial_images(self.exps, subs, m)
+        rows = np.concatenate([np.full(img.nterms, i) for i, img in enumerate(images)]) if images else np.zeros(0, int)
+        exps = np.vstack([img.exps for img in images]) if images else np.zeros((0, m), dtype=np.int64)
+        coefs = np.concatenate([img.coefs for img in images]) if images else np.zeros(0)
+        uniq, inverse = np.unique(exps, axis=0, return_inverse=True)
+        mat = sp.csr_matrix((coefs, (inverse.ravel(), rows)), shape=(uniq.shape[0], self.exps.shape[0]))
+        e, a, b = _combine(uniq, (mat @ self.A).tocsr(), mat @ self.b)
+        return AffinePoly(e, a, b, ComposeExpr(self.expr, tuple(subs)))
+
+    # ----------------------------------------------------------------- evaluation
+    def value(self, x: np.ndarray) -> Polynomial:
+        """The polynomial for decision values ``x`` (matrix path, used by the solver side)."""
+        x = np.asarray(x, dtype=float)
+        coefs = self.A @ x[: self.ndec] + self.b
+        return Polynomial.from_terms(self.exps, coefs, nvars=self.nvars)

@@ -1,0 +1,101 @@
+"""Monomial bases: dense by degree range, sparse selections, Gram supports and Newton-polytope pruning.
+
+A basis is an ``int64`` exponent matrix of shape ``(s, n)`` with distinct rows in grlex order (the same
+invariant as :class:`~nnsos.poly.polynomial.Polynomial`, without coefficients).
+"""
+from __future__ import annotations
+
+from itertools import combinations_with_replacement
+from typing import Sequence
+
+import numpy as np
+from scipy.optimize import linprog
+
+from nnsos.errors import PolynomialInvariantError
+from nnsos.poly.polynomial import grlex_order
+
+
+def normalize_basis(exps: np.ndarray) -> np.ndarray:
+    """Remove repeated rows and sort in grlex order."""
+    exps = np.asarray(exps, dtype=np.int64)
+    if exps.shape[0] == 0:
+        return exps
+    uniq = np.unique(exps, axis=0)
+    return uniq[grlex_order(uniq)]
+
+
+def monomials(nvars: int, max_degree: int, min_degree: int = 0, variables: Sequence[int] | None = None) -> np.ndarray:
+    """All monomials with ``min_degree <= degree <= max_degree`` in the given variables (default: all).
+
+    Parameters
+    ----------
+    nvars
+        Size of the ambient variable space (length of each exponent row).
+    max_degree, min_degree
+        Degree range, inclusive.
+    variables
+        Indices of the variables that may occur; the others get exponent 0.
+    """
+    if min_degree < 0 or max_degree < min_degree:
+        raise PolynomialInvariantError(f"invalid degree range [{min_degree}, {max_degree}]")
+    variables = list(range(nvars)) if variables is None else [int(v) for v in variables]
+    rows = []
+    for d in range(min_degree, max_degree + 1):
+        for combo in combinations_with_replacement(variables, d):
+            row = np.zeros(nvars, dtype=np.int64)
+            for v in combo:
+                row[v] += 1
+            rows.append(row)
+    if not rows:
+        return np.zeros((0, nvars), dtype=np.int64)
+    return normalize_basis(np.array(rows))
+
+
+def union(*bases: np.ndarray) -> np.ndarray:
+    """Union of bases (same variable space)."""
+    return normalize_basis(np.vstack(bases))
+
+
+def products(left: np.ndarray, right: np.ndarray) -> np.ndarray:
+    """All products ``left_i * right_j`` as a basis (the Minkowski sum of the exponent sets)."""
+    n = left.shape[1]
+    return normalize_basis((left[:, None, :] + right[None, :, :]).reshape(-1, n))
+
+
+def gram_support(basis: np.ndarray) -> np.ndarray:
+    """Monomials ``nu_i * nu_j`` reachable by a Gram form ``nu^T Q nu`` on ``basis``."""
+    return products(basis, basis)
+
+
+def contains_rows(haystack: np.ndarray, needles: np.ndarray) -> np.ndarray:
+    """Boolean mask: which rows of ``needles`` occur in ``haystack``."""
+    if needles.shape[0] == 0:
+        return np.zeros(0, dtype=bool)
+    if haystack.shape[0] == 0:
+        return np.zeros(needles.shape[0], dtype=bool)
+    both = np.vstack([haystack, needles])
+    _, inverse = np.unique(both, axis=0, return_inverse=True)
+    inverse = inverse.ravel()
+    return np.isin(inverse[haystack.shape[0]:], inverse[:haystack.shape[0]])
+
+
+def newton_prune(basis: np.ndarray, support: np.ndarray) -> np.ndarray:
+    """Keep the rows ``b`` of ``basis`` with ``2 b`` in the convex hull of ``support`` (Reznick's theorem).
+
+    A polynomial with exponent set ``support`` can only be SOS on monomials in half its Newton polytope;
+    the others must have zero Gram rows and are removed. Membership is decided by one small LP per row.
+    """
+    if basis.shape[0] == 0 or support.shape[0] == 0:
+        return basis[:0]
+    pts = support.astype(float)
+    m = pts.shape[0]
+    keep = []
+    a_eq = np.vstack([pts.T, np.ones((1, m))])
+    for row in basis:
+        target = np.concatenate([2.0 * row, [1.0]])
+        if contains_rows(support, (2 * row)[None, :])[0]:
+            keep.append(True)
+            continue
+        res = linprog(np.zeros(m), A_eq=a_eq, b_eq=target, bounds=(0, None), method="highs")
+        keep.append(res.status == 0)
+    return basis[np.array(keep, dtype=bool)]

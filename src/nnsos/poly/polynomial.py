@@ -1,0 +1,377 @@
+"""Immutable sparse multivariate polynomials with float coefficients.
+
+A :class:`Polynomial` in ``n`` variables is an exponent matrix ``exps`` of shape ``(m, n)`` and a coefficient
+vector ``coefs`` of shape ``(m,)``.
+
+Invariants (checked by the constructor, like DynamicPolynomials.jl's):
+
+* ``exps`` is a non-negative ``int64`` matrix whose rows are pairwise distinct and sorted in graded
+  lexicographic (grlex) order: by total degree, then lexicographically with variable 0 most significant;
+* every coefficient is finite and non-zero (the zero polynomial has ``m = 0``).
+
+Use :meth:`Polynomial.from_terms` to build a polynomial from arbitrary (unsorted, repeated, zero) terms.
+Variable names are not stored here: a polynomial only knows the number of variables; the model layer keeps
+the names.
+"""
+from __future__ import annotations
+
+from typing import Iterable, Sequence
+
+import numpy as np
+
+from nnsos.errors import PolynomialInvariantError
+
+Number = int | float
+
+
+def grlex_order(exps: np.ndarray) -> np.ndarray:
+    """Permutation that sorts the rows of ``exps`` in grlex order (degree first, variable 0 most significant)."""
+    if exps.shape[0] == 0:
+        return np.zeros(0, dtype=np.int64)
+    keys = [exps[:, j] for j in range(exps.shape[1] - 1, -1, -1)]
+    keys.append(exps.sum(axis=1))
+    return np.lexsort(keys)
+
+
+def combine_terms(exps: np.ndarray, coefs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Sum coefficients of equal exponent rows, drop zeros, and sort in grlex order."""
+    exps = np.asarray(exps, dtype=np.int64)
+    coefs = np.asarray(coefs, dtype=np.float64)
+    if exps.shape[0] == 0:
+        return exps.reshape(0, exps.shape[1] if exps.ndim == 2 else 0), coefs.reshape(0)
+    uniq, inverse = np.unique(exps, axis=0, return_inverse=True)
+    summed = np.bincount(inverse.ravel(), weights=coefs, minlength=uniq.shape[0])
+    keep = summed != 0.0
+    uniq, summed = uniq[keep], summed[keep]
+    order = grlex_order(uniq)
+    return uniq[order], summed[order]
+
+
+class Polynomial:
+    """An immutable sparse polynomial; see the module docstring for the invariants.
+
+    Parameters
+    ----------
+    exps
+        Exponent matrix, shape ``(m, n)``, rows distinct and grlex-sorted.
+    coefs
+        Coefficients, shape ``(m,)``, finite and non-zero.
+    check
+        Verify the invariants (default). Internal callers that produce normalised data may skip it.
+    """
+
+    __slots__ = ("exps", "coefs")
+
+    def __init__(self, exps: np.ndarray, coefs: np.ndarray, *, check: bool = True) -> None:
+        exps = np.asarray(exps, dtype=np.int64)
+        coefs = np.asarray(coefs, dtype=np.float64)
+        if check:
+            _check_invariants(exps, coefs)
+        exps.setflags(write=False)
+        coefs.setflags(write=False)
+        self.exps = exps
+        self.coefs = coefs
+
+    # ------------------------------------------------------------------ constructors
+    @classmethod
+    def from_terms(cls, exps: np.ndarray | Sequence[Sequence[int]], coefs: Iterable[Number], nvars: int | None = None) -> "Polynomial":
+        """Build a polynomial from arbitrary terms (repeats are summed, zeros dropped, rows sorted)."""
+        coefs = np.asarray(list(coefs) if not isinstance(coefs, np.ndarray) else coefs, dtype=np.float64)
+        exps = np.asarray(exps, dtype=np.int64)
+        if exps.size == 0:
+            n = nvars if nvars is not None else (exps.shape[1] if exps.ndim == 2 else 0)
+            exps = exps.reshape(0, n)
+        if exps.ndim != 2 or exps.shape[0] != coefs.shape[0]:
+            raise PolynomialInvariantError(
+                f"exponent matrix of shape {exps.shape} does not match {coefs.shape[0]} coefficients")
+        if nvars is not None and exps.shape[1] != nvars:
+            raise PolynomialInvariantError(f"expected {nvars} variables, got exponent rows of length {exps.shape[1]}")
+        if np.any(exps < 0):
+            raise PolynomialInvariantError("exponents must be non-negative")
+        if not np.all(np.isfinite(coefs)):
+            raise PolynomialInvariantError("coefficients must be finite")
+        e, c = combine_terms(exps, coefs)
+        return cls(e, c, check=False)
+
+    @classmethod
+    def zero(cls, nvars: int) -> "Polynomial":
+        """The zero polynomial in ``nvars`` variables."""
+        return cls(np.zeros((0, nvars), dtype=np.int64), np.zeros(0), check=False)
+
+    @classmethod
+    def constant(cls, nvars: int, value: Number) -> "Polynomial":
+        """The constant polynomial ``value``."""
+        if value == 0:
+            return cls.zero(nvars)
+        return cls(np.zeros((1, nvars), dtype=np.int64), np.array([float(value)]))
+
+    @classmethod
+    def variable(cls, nvars: int, index: int) -> "Polynomial":
+        """The polynomial ``z_index`` in ``nvars`` variables."""
+        if not 0 <= index < nvars:
+            raise PolynomialInvariantError(f"variable index {index} out of range for {nvars} variables")
+        e = np.zeros((1, nvars), dtype=np.int64)
+        e[0, index] = 1
+        return cls(e, np.array([1.0]), check=False)
+
+    @classmethod
+    def variables(cls, nvars: int) -> list["Polynomial"]:
+        """All ``nvars`` coordinate polynomials."""
+        return [cls.variable(nvars, i) for i in range(nvars)]
+
+    @classmethod
+    def linear(cls, coefs: np.ndarray, const: float = 0.0) -> "Polynomial":
+        """The affine polynomial ``coefs @ z + const``."""
+        coefs = np.asarray(coefs, dtype=np.float64)
+        n = coefs.shape[0]
+        exps = np.vstack([np.zeros((1, n), dtype=np.int64), np.eye(n, dtype=np.int64)])
+        return cls.from_terms(exps, np.concatenate([[const], coefs]))
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def nvars(self) -> int:
+        """Number of variables."""
+        return self.exps.shape[1]
+
+    @property
+    def nterms(self) -> int:
+        """Number of (non-zero) terms."""
+        return self.exps.shape[0]
+
+    @property
+    def degree(self) -> int:
+        """Total degree; ``-1`` for the zero polynomial."""
+        return int(self.exps.sum(axis=1).max()) if self.nterms else -1
+
+    @property
+    def min_degree(self) -> int:
+        """Smallest total degree of a term; ``-1`` for the zero polynomial."""
+        return int(self.exps.sum(axis=1).min()) if self.nterms else -1
+
+    def is_zero(self) -> bool:
+        """True for the zero polynomial."""
+        return self.nterms == 0
+
+    def coefficient(self, exponent: Sequence[int]) -> float:
+        """Coefficient of the monomial with the given exponent (0 when absent)."""
+        hit = np.all(self.exps == np.asarray(exponent, dtype=np.int64), axis=1)
+        return float(self.coefs[hit][0]) if hit.any() else 0.0
+
+    def max_abs_coef(self) -> float:
+        """Largest absolute coefficient (0 for the zero polynomial)."""
+        return float(np.abs(self.coefs).max()) if self.nterms else 0.0
+
+    def variables_used(self) -> np.ndarray:
+        """Indices of the variables that occur with a positive exponent."""
+        return np.flatnonzero(self.exps.sum(axis=0) > 0)
+
+    # ------------------------------------------------------------------ arithmetic
+    def _coerce(self, other: "Polynomial | Number") -> "Polynomial":
+        if isinstance(other, Polynomial):
+            if other.nvars != self.nvars:
+                raise PolynomialInvariantError(f"cannot combine polynomials in {self.nvars} and {other.nvars} variables")
+            return other
+        if isinstance(other, (int, float, np.floating, np.integer)):
+            return Polynomial.constant(self.nvars, float(other))
+        return NotImplemented
+
+    def __add__(self, other: "Polynomial | Number") -> "Polynomial":
+        other = self._coerce(other)
+        if other is NotImplemented:
+            return NotImplemented
+        e, c = combine_terms(np.vstack([self.exps, other.exps]), np.concatenate([self.coefs, other.coefs]))
+        return Polynomial(e, c, check=False)
+
+    __radd__ = __add__
+
+    def __neg__(self) -> "Polynomial":
+        return Polynomial(self.exps, -self.coefs, check=False)
+
+    def __sub__(self, other: "Polynomial | Number") -> "Polynomial":
+        other = self._coerce(other)
+        if other is NotImplemented:
+            return NotImplemented
+        return self + (-other)
+
+    def __rsub__(self, other: Number) -> "Polynomial":
+        return (-self) + other
+
+    def __mul__(self, other: "Polynomial | Number") -> "Polynomial":
+        if isinstance(other, (int, float, np.floating, np.integer)):
+            if other == 0:
+                return Polynomial.zero(self.nvars)
+            return Polynomial(self.exps, self.coefs * float(other), check=False)
+        other = self._coerce(other)
+        if other is NotImplemented:
+            return NotImplemented
+        if self.nterms == 0 or other.nterms == 0:
+            return Polynomial.zero(self.nvars)
+        exps = (self.exps[:, None, :] + other.exps[None, :, :]).reshape(-1, self.nvars)
+        coefs = (self.coefs[:, None] * other.coefs[None, :]).ravel()
+        e, c = combine_terms(exps, coefs)
+        return Polynomial(e, c, check=False)
+
+    __rmul__ = __mul__
+
+    def __truediv__(self, other: Number) -> "Polynomial":
+        return self * (1.0 / float(other))
+
+    def __pow__(self, k: int) -> "Polynomial":
+        if not isinstance(k, (int, np.integer)) or k < 0:
+            raise PolynomialInvariantError(f"only non-negative integer powers are supported, got {k!r}")
+        result = Polynomial.constant(self.nvars, 1.0)
+        base = self
+        while k:
+            if k & 1:
+                result = result * base
+            base = base * base
+            k >>= 1
+        return result
+
+    def abs_coefs(self) -> "Polynomial":
+        """The polynomial with every coefficient replaced by its absolute value (for error bounds)."""
+        return Polynomial(self.exps, np.abs(self.coefs), check=False)
+
+    # ------------------------------------------------------------------ evaluation
+    def __call__(self, points: np.ndarray) -> np.ndarray:
+        """Evaluate at a batch of points of shape ``(N, n)`` (or one point of shape ``(n,)``)."""
+        pts = np.asarray(points, dtype=np.float64)
+        single = pts.ndim == 1
+        pts = np.atleast_2d(pts)
+        if pts.shape[1] != self.nvars:
+            raise PolynomialInvariantError(f"points have {pts.shape[1]} coordinates, polynomial has {self.nvars} variables")
+        out = monomial_values(self.exps, pts) @ self.coefs if self.nterms else np.zeros(pts.shape[0])
+        return out[0] if single else out
+
+    # ------------------------------------------------------------------ structure changes
+    def embed(self, nvars: int, index_map: Sequence[int]) -> "Polynomial":
+        """Re-express in ``nvars`` variables, variable ``i`` becoming variable ``index_map[i]``."""
+        index_map = np.asarray(index_map, dtype=np.int64)
+        if index_map.shape != (self.nvars,):
+            raise PolynomialInvariantError(f"index map needs {self.nvars} entries, got {index_map.shape[0]}")
+        exps = np.zeros((self.nterms, nvars), dtype=np.int64)
+        np.add.at(exps.T, index_map, self.exps.T)
+        e, c = combine_terms(exps, self.coefs)
+        return Polynomial(e, c, check=False)
+
+    def compose(self, subs: Sequence["Polynomial"]) -> "Polynomial":
+        """Substitute ``z_i -> subs[i]``; all ``subs`` share one variable space, which the result uses."""
+        if len(subs) != self.nvars:
+            raise PolynomialInvariantError(f"compose needs {self.nvars} substitutions, got {len(subs)}")
+        if not subs:
+            raise PolynomialInvariantError("compose of a polynomial in 0 variables needs the target variable count")
+        m = subs[0].nvars
+        images = monomial_images(self.exps, subs, m)
+        result = Polynomial.zero(m)
+        pieces = [img * float(c) for img, c in zip(images, self.coefs)]
+        if pieces:
+            e, c = combine_terms(np.vstack([p.exps for p in pieces]), np.concatenate([p.coefs for p in pieces]))
+            result = Polynomial(e, c, check=False)
+        return result
+
+    def diff(self, index: int) -> "Polynomial":
+        """Partial derivative with respect to variable ``index``."""
+        k = self.exps[:, index]
+        keep = k > 0
+        exps = self.exps[keep].copy()
+        exps[:, index] -= 1
+        e, c = combine_terms(exps, self.coefs[keep] * k[keep])
+        return Polynomial(e, c, check=False)
+
+    def gradient(self) -> list["Polynomial"]:
+        """All first partial derivatives."""
+        return [self.diff(i) for i in range(self.nvars)]
+
+    def truncate(self, tol: float) -> "Polynomial":
+        """Drop terms with ``|coef| <= tol`` (used for display only, never in a certificate check)."""
+        keep = np.abs(self.coefs) > tol
+        return Polynomial(self.exps[keep], self.coefs[keep], check=False)
+
+    # ------------------------------------------------------------------ comparisons and display
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, Polynomial):
+            return NotImplemented
+        return (self.exps.shape == other.exps.shape and bool(np.array_equal(self.exps, other.exps))
+                and bool(np.array_equal(self.coefs, other.coefs)))
+
+    def __hash__(self) -> int:
+        return hash((self.exps.tobytes(), self.coefs.tobytes(), self.nvars))
+
+    def to_string(self, names: Sequence[str] | None = None, precision: int = 6) -> str:
+        """Human-readable form, e.g. ``2*x1^2 - 0.5*x1*x2 + 1``."""
+        names = list(names) if names is not None else [f"z{i}" for i in range(self.nvars)]
+        if self.nterms == 0:
+            return "0"
+        parts = []
+        for row, c in zip(self.exps[::-1], self.coefs[::-1]):
+            mono = "*".join(f"{names[j]}^{k}" if k > 1 else names[j] for j, k in enumerate(row) if k)
+            coef = f"{c:.{precision}g}"
+            parts.append(coef if not mono else (mono if coef == "1" else f"{coef}*{mono}"))
+        return " + ".join(parts).replace("+ -", "- ")
+
+    def __repr__(self) -> str:
+        return f"Polynomial({self.to_string()})"
+
+    # ------------------------------------------------------------------ serialisation
+    def to_dict(self, names: Sequence[str]) -> dict:
+        """JSON-ready form ``{"vars", "exponents", "coefficients"}`` (the result.json convention)."""
+        return {"vars": list(names), "exponents": self.exps.tolist(), "coefficients": self.coefs.tolist()}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> "Polynomial":
+        """Inverse of :meth:`to_dict`."""
+        n = len(data["vars"])
+        return cls.from_terms(np.asarray(data["exponents"], dtype=np.int64).reshape(-1, n), data["coefficients"], nvars=n)
+
+
+def _check_invariants(exps: np.ndarray, coefs: np.ndarray) -> None:
+    if exps.ndim != 2:
+        raise PolynomialInvariantError(f"exponent matrix must be 2-D, got shape {exps.shape}")
+    if coefs.shape != (exps.shape[0],):
+        raise PolynomialInvariantError(f"{exps.shape[0]} exponent rows but coefficient vector of shape {coefs.shape}")
+    if np.any(exps < 0):
+        raise PolynomialInvariantError("exponents must be non-negative")
+    if not np.all(np.isfinite(coefs)):
+        raise PolynomialInvariantError("coefficients must be finite")
+    if np.any(coefs == 0):
+        raise PolynomialInvariantError("zero coefficients are not stored; use Polynomial.from_terms")
+    if exps.shape[0] > 1:
+        order = grlex_order(exps)
+        if not np.array_equal(order, np.arange(exps.shape[0])):
+            raise PolynomialInvariantError("terms must be sorted in grlex order; use Polynomial.from_terms")
+        if np.any(np.all(exps[1:] == exps[:-1], axis=1)):
+            raise PolynomialInvariantError("repeated monomials; use Polynomial.from_terms")
+
+
+def monomial_values(exps: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Matrix ``M[k, i] = prod_j points[k, j] ** exps[i, j]`` of shape ``(N, m)``, by cached integer powers."""
+    n_pts, n = points.shape
+    out = np.ones((n_pts, exps.shape[0]))
+    for j in range(n):
+        col = exps[:, j]
+        top = int(col.max()) if col.size else 0
+        if top == 0:
+            continue
+        powers = np.ones((top + 1, n_pts))
+        for k in range(1, top + 1):
+            powers[k] = powers[k - 1] * points[:, j]
+        out *= powers[col].T
+    return out
+
+
+def monomial_images(exps: np.ndarray, subs: Sequence[Polynomial], nvars: int) -> list[Polynomial]:
+    """The polynomials ``prod_j subs[j] ** exps[i, j]`` for every row ``i`` (powers cached per variable)."""
+    cache: dict[tuple[int, int], Polynomial] = {}
+
+    def power(j: int, k: int) -> Polynomial:
+        if (j, k) not in cache:
+            cache[(j, k)] = Polynomial.constant(nvars, 1.0) if k == 0 else power(j, k - 1) * subs[j]
+        return cache[(j, k)]
+
+    images = []
+    for row in exps:
+        img = Polynomial.constant(nvars, 1.0)
+        for j in np.flatnonzero(row):
+            img = img * power(int(j), int(row[j]))
+        images.append(img)
+    return images

@@ -1,0 +1,154 @@
+"""Solver backends: the common status enum, options, result type, and the registry.
+
+Each backend is a subclass of :class:`Backend` that declares its conventions as class constants (in the
+spirit of cvxpy's solver interfaces): ``NAME``, ``REQUIRED_MODULES``, ``PSD_TRIANGLE`` (which triangle and
+order the solver's PSD cone uses), ``SQRT2_SCALING``, ``NEEDS_INDEPENDENT_ROWS`` and ``STATUS_MAP`` from
+the solver's own status strings to :class:`Status`. Backends import their solver lazily, so a missing
+optional solver only matters when it is asked for.
+"""
+from __future__ import annotations
+
+import enum
+import importlib
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+import numpy as np
+
+from nnsos.errors import SolverUnavailableError
+from nnsos.sos.conic import ConicData
+
+
+class Status(str, enum.Enum):
+    """Outcome of a solve, common to all backends."""
+
+    OPTIMAL = "optimal"
+    INACCURATE = "inaccurate"
+    INFEASIBLE = "infeasible"
+    UNBOUNDED = "unbounded"
+    NUMERICAL_ERROR = "numerical_error"
+    TIME_LIMIT = "time_limit"
+    ITERATION_LIMIT = "iteration_limit"
+    SOLVER_ERROR = "solver_error"
+
+    @property
+    def has_solution(self) -> bool:
+        """Whether a primal point worth checking may come with this status."""
+        return self in (Status.OPTIMAL, Status.INACCURATE)
+
+
+@dataclass
+class SolverOptions:
+    """Options every backend honours.
+
+    Parameters
+    ----------
+    time_limit
+        Wall-clock limit in seconds (``None``: no limit).
+    tol
+        Target relative accuracy (feasibility and gap).
+    max_iter
+        Iteration limit.
+    verbose
+        Print the solver's own log.
+    threads
+        Threads for the solver's linear algebra (1 is fastest on small SDPs on 2-core machines).
+    extra
+        Backend-specific settings passed through unchanged.
+    """
+
+    time_limit: float | None = None
+    tol: float = 1e-8
+    max_iter: int = 200
+    verbose: bool = False
+    threads: int = 1
+    extra: dict = field(default_factory=dict)
+
+
+@dataclass
+class SolverResult:
+    """What a backend returns: status, primal point in conic order (or ``None``), and diagnostics."""
+
+    status: Status
+    x: np.ndarray | None
+    solver: str
+    raw_status: str
+    solve_seconds: float
+    iterations: int = 0
+    objective: float | None = None
+    message: str = ""
+
+
+class Backend:
+    """Base class of solver backends; subclasses implement :meth:`_solve`."""
+
+    NAME: ClassVar[str] = ""
+    REQUIRED_MODULES: ClassVar[tuple[str, ...]] = ()
+    PSD_TRIANGLE: ClassVar[str] = ""
+    SQRT2_SCALING: ClassVar[bool] = True
+    NEEDS_INDEPENDENT_ROWS: ClassVar[bool] = False
+    STATUS_MAP: ClassVar[dict[str, Status]] = {}
+
+    @classmethod
+    def available(cls) -> bool:
+        """True when the solver's modules import (and, for commercial solvers, a licence is found)."""
+        try:
+            for mod in cls.REQUIRED_MODULES:
+                importlib.import_module(mod)
+        except ImportError:
+            return False
+        return True
+
+    def solve(self, data: ConicData, options: SolverOptions) -> SolverResult:
+        """Solve ``data``; never raises for solver-side failures, which become statuses."""
+        if not self.available():
+            raise SolverUnavailableError(
+                f"solver {self.NAME!r} is not available (needs {', '.join(self.REQUIRED_MODULES)}); "
+                f"install it or choose one of: {', '.join(available_backends())}")
+        try:
+            return self._solve(data, options)
+        except (ArithmeticError, ValueError, RuntimeError, MemoryError) as exc:
+            return SolverResult(Status.SOLVER_ERROR, None, self.NAME, type(exc).__name__, 0.0, message=str(exc))
+
+    def map_status(self, raw: str) -> Status:
+        """Translate the solver's status string (unknown strings become ``SOLVER_ERROR``)."""
+        return self.STATUS_MAP.get(raw, Status.SOLVER_ERROR)
+
+    def _solve(self, data: ConicData, options: SolverOptions) -> SolverResult:
+        raise NotImplementedError
+
+
+_REGISTRY: dict[str, type[Backend]] = {}
+
+
+def register(cls: type[Backend]) -> type[Backend]:
+    """Class decorator adding a backend to the registry under ``cls.NAME``."""
+    _REGISTRY[cls.NAME] = cls
+    return cls
+
+
+def _load_builtin() -> None:
+    for mod in ("clarabel_backend", "scs_backend", "cvxopt_backend", "mosek_backend"):
+        try:
+            importlib.import_module(f"nnsos.solvers.{mod}")
+        except ImportError:  # a backend module that is not written yet or cannot be imported
+            continue
+
+
+def backend_names() -> list[str]:
+    """Names of all registered backends."""
+    _load_builtin()
+    return sorted(_REGISTRY)
+
+
+def available_backends() -> list[str]:
+    """Names of the registered backends whose solver is installed (and licensed)."""
+    return [n for n in backend_names() if _REGISTRY[n].available()]
+
+
+def get_backend(name: str) -> Backend:
+    """Instantiate a backend by name, with a clear error for unknown names."""
+    _load_builtin()
+    if name not in _REGISTRY:
+        raise SolverUnavailableError(f"unknown solver {name!r}; known solvers: {', '.join(sorted(_REGISTRY))}")
+    return _REGISTRY[name]()

@@ -1,0 +1,262 @@
+"""SOS programs: decision variables, coefficient-matching constraints, objective.
+
+An :class:`SOSProgram` owns a decision vector ``x`` made of free scalars, non-negative scalars and Gram
+blocks. A Gram block of size ``s`` is stored as ``svec(Q)``: the upper triangle in column-major order
+(``(0,0), (0,1), (1,1), (0,2), ...``) with off-diagonal entries scaled by ``sqrt(2)``, so that
+``<Q, Q'> = svec(Q) . svec(Q')``. Constraints are coefficient-wise polynomial identities:
+
+* ``add_zero(p)``: every coefficient of the affine polynomial ``p`` vanishes;
+* ``add_sos(p, basis)``: ``p = nu^T Q nu`` for a fresh PSD block ``Q`` on ``basis`` (the *remainder* block
+  of the identity; the certificate check absorbs the identity's residual in it);
+* ``add_nonneg(s)``: a scalar affine expression is non-negative.
+
+:meth:`SOSProgram.to_conic` reduces the program to :class:`~nnsos.sos.conic.ConicData`, and
+:meth:`SOSProgram.solve` runs a backend and returns a :class:`~nnsos.sos.solution.SOSSolution`.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+from nnsos.errors import InputError
+from nnsos.poly.affine import AffinePoly, GramLeaf, LinearLeaf
+from nnsos.poly.basis import normalize_basis
+from nnsos.poly.polynomial import Polynomial
+
+SQRT2 = float(np.sqrt(2.0))
+
+
+@dataclass(frozen=True)
+class GramBlock:
+    """A PSD matrix variable ``Q`` on a monomial basis; ``offset`` is the start of ``svec(Q)`` in ``x``."""
+
+    id: int
+    name: str
+    basis: np.ndarray
+    offset: int
+    remainder: bool
+
+    @property
+    def size(self) -> int:
+        """Side length of ``Q``."""
+        return self.basis.shape[0]
+
+    @property
+    def nsvec(self) -> int:
+        """Number of scalars in ``svec(Q)``."""
+        return self.size * (self.size + 1) // 2
+
+
+@dataclass(frozen=True)
+class Constraint:
+    """A recorded constraint.
+
+    ``kind`` is ``"zero"`` (``expr == 0``), ``"sos"`` (``expr == nu^T Q_block nu``) or ``"nonneg"``
+    (scalar ``expr >= 0``, passed to the solver as ``expr - slack == 0`` with ``slack >= 0``).
+    """
+
+    name: str
+    kind: str
+    expr: AffinePoly
+    block: GramBlock | None = None
+    slack: AffinePoly | None = None
+
+    def solver_expr(self, gram_polys: dict[int, AffinePoly]) -> AffinePoly:
+        """The affine polynomial whose coefficients the solver must drive to zero."""
+        if self.kind == "sos":
+            return self.expr - gram_polys[self.block.id]
+        if self.kind == "nonneg":
+            return self.expr - self.slack
+        return self.expr
+
+
+@dataclass
+class _Var:
+    kind: str  # "free" | "nonneg" | "psd"
+    start: int
+    length: int
+    name: str
+
+
+def svec_indices(s: int) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column of each ``svec`` entry (upper triangle, column-major)."""
+    cols = np.concatenate([np.full(j + 1, j) for j in range(s)]) if s else np.zeros(0, int)
+    rows = np.concatenate([np.arange(j + 1) for j in range(s)]) if s else np.zeros(0, int)
+    return rows, cols
+
+
+def smat(v: np.ndarray, s: int) -> np.ndarray:
+    """Symmetric matrix from its ``svec`` (inverse of the sqrt(2) scaling)."""
+    rows, cols = svec_indices(s)
+    q = np.zeros((s, s))
+    vals = np.where(rows == cols, v, v / SQRT2)
+    q[rows, cols] = vals
+    q[cols, rows] = vals
+    return q
+
+
+@dataclass
+class SOSProgram:
+    """A sum-of-squares program in ``nvars`` polynomial variables.
+
+    Parameters
+    ----------
+    nvars
+        Number of polynomial variables (the indeterminates of every identity).
+    names
+        Names of the polynomial variables, for display and export.
+    """
+
+    nvars: int
+    names: list[str] = field(default_factory=list)
+    ndec: int = 0
+    variables: list[_Var] = field(default_factory=list)
+    blocks: list[GramBlock] = field(default_factory=list)
+    constraints: list[Constraint] = field(default_factory=list)
+    gram_polys: dict[int, AffinePoly] = field(default_factory=dict)
+    objective: AffinePoly | None = None
+    sense: str = "min"
+    build_seconds: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not self.names:
+            self.names = [f"z{i}" for i in range(self.nvars)]
+        if len(self.names) != self.nvars:
+            raise InputError(f"SOSProgram: expected {self.nvars} variable names, got {len(self.names)}")
+        self._t0 = time.perf_counter()
+
+    # ------------------------------------------------------------------ decision variables
+    def _new(self, kind: str, length: int, name: str) -> int:
+        start = self.ndec
+        self.variables.append(_Var(kind, start, length, name))
+        self.ndec += length
+        return start
+
+    def _const_basis(self) -> np.ndarray:
+        return np.zeros((1, self.nvars), dtype=np.int64)
+
+    def scalar(self, name: str = "t", nonneg: bool = False) -> AffinePoly:
+        """A scalar decision variable as a constant polynomial (``nonneg``: constrained ``>= 0``)."""
+        i = self._new("nonneg" if nonneg else "free", 1, name)
+        return AffinePoly.from_leaf(self._const_basis(), np.array([i]), np.array([1.0]), self.ndec,
+                                    LinearLeaf(self._const_basis(), np.array([i]), np.array([1.0])))
+
+    def free_poly(self, basis: np.ndarray, name: str = "p") -> AffinePoly:
+        """A polynomial with free coefficients on ``basis``."""
+        basis = normalize_basis(basis)
+        start = self._new("free", basis.shape[0], name)
+        idx = np.arange(start, start + basis.shape[0])
+        ones = np.ones(basis.shape[0])
+        return AffinePoly.from_leaf(basis, idx, ones, self.ndec, LinearLeaf(basis, idx, ones))
+
+    def nonneg_poly(self, basis: np.ndarray, name: str = "c") -> AffinePoly:
+        """A polynomial with non-negative coefficients on ``basis`` (e.g. scalar multipliers)."""
+        basis = normalize_basis(basis)
+        start = self._new("nonneg", basis.shape[0], name)
+        idx = np.arange(start, start + basis.shape[0])
+        ones = np.ones(basis.shape[0])
+        return AffinePoly.from_leaf(basis, idx, ones, self.ndec, LinearLeaf(basis, idx, ones))
+
+    def _gram(self, basis: np.ndarray, name: str, remainder: bool) -> tuple[AffinePoly, GramBlock]:
+        basis = normalize_basis(basis)
+        s = basis.shape[0]
+        if s == 0:
+            raise InputError(f"Gram block {name!r}: empty monomial basis")
+        start = self._new("psd", s * (s + 1) // 2, name)
+        block = GramBlock(len(self.blocks), name, basis, start, remainder)
+        self.blocks.append(block)
+        rows, cols = svec_indices(s)
+        mono = basis[rows] + basis[cols]
+        scale = np.where(rows == cols, 1.0, SQRT2)
+        idx = np.arange(start, start + rows.size)
+        poly = AffinePoly.from_leaf(mono, idx, scale, self.ndec, GramLeaf(basis, block.id))
+        self.gram_polys[block.id] = poly
+        return poly, block
+
+    def sos_poly(self, basis: np.ndarray, name: str = "sigma") -> tuple[AffinePoly, GramBlock]:
+        """An SOS polynomial ``nu^T Q nu`` with ``Q`` PSD on ``basis``; returns the polynomial and its block."""
+        return self._gram(basis, name, remainder=False)
+
+    # ------------------------------------------------------------------ constraints
+    def _check_space(self, expr: AffinePoly, what: str) -> None:
+        if expr.nvars != self.nvars:
+            raise InputError(f"{what}: expression has {expr.nvars} variables, program has {self.nvars}")
+
+    def add_zero(self, expr: AffinePoly, name: str = "eq") -> None:
+        """Require every coefficient of ``expr`` to vanish."""
+        self._check_space(expr, name)
+        self.constraints.append(Constraint(name, "zero", expr))
+
+    def add_sos(self, expr: AffinePoly, basis: np.ndarray, name: str = "sos") -> GramBlock:
+        """Require ``expr = nu^T Q nu`` with a fresh PSD remainder block ``Q`` on ``basis``."""
+        self._check_space(expr, name)
+        _, block = self._gram(basis, name, remainder=True)
+        self.constraints.append(Constraint(name, "sos", expr, block))
+        return block
+
+    def add_nonneg(self, expr: AffinePoly, name: str = "ineq") -> None:
+        """Require the scalar (constant-polynomial) expression ``expr`` to be non-negative."""
+        self._check_space(expr, name)
+        if expr.exps.shape[0] and np.any(expr.exps.sum(axis=1) > 0):
+            raise InputError(f"{name}: add_nonneg takes a scalar expression; use add_sos for polynomials")
+        slack = self.scalar(f"{name}.slack", nonneg=True)
+        self.constraints.append(Constraint(name, "nonneg", expr, slack=slack))
+
+    def minimize(self, expr: AffinePoly) -> None:
+        """Set a scalar objective to minimise."""
+        self.objective, self.sense = expr, "min"
+
+    def maximize(self, expr: AffinePoly) -> None:
+        """Set a scalar objective to maximise."""
+        self.objective, self.sense = expr, "max"
+
+    # ------------------------------------------------------------------ reduction
+    def equality_rows(self) -> tuple[sp.csr_matrix, np.ndarray, list[tuple[str, int]]]:
+        """Stack all coefficient-matching rows as ``A x = b``; also return (constraint, row count) pairs."""
+        mats, rhs, sizes = [], [], []
+        for con in self.constraints:
+            e = con.solver_expr(self.gram_polys)
+            a = e.A.copy()
+            a.resize((a.shape[0], self.ndec))
+            mats.append(a)
+            rhs.append(-e.b)
+            sizes.append((con.name, a.shape[0]))
+        if not mats:
+            return sp.csr_matrix((0, self.ndec)), np.zeros(0), sizes
+        return sp.vstack(mats).tocsr(), np.concatenate(rhs), sizes
+
+    def objective_vector(self) -> tuple[np.ndarray, float]:
+        """``(c, c0)`` of the objective in minimisation form."""
+        c = np.zeros(self.ndec)
+        c0 = 0.0
+        if self.objective is not None:
+            a = self.objective.A.toarray().sum(axis=0)
+            c[: a.size] = a
+            c0 = float(self.objective.b.sum())
+            if self.sense == "max":
+                c, c0 = -c, -c0
+        return c, c0
+
+    def to_conic(self):
+        """Reduce to conic standard form; see :func:`nnsos.sos.conic.assemble`."""
+        from nnsos.sos.conic import assemble
+
+        return assemble(self)
+
+    def solve(self, solver: str = "clarabel", **options):
+        """Assemble, presolve, run a backend, and map the answer back; returns an ``SOSSolution``."""
+        from nnsos.sos.solution import solve_program
+
+        return solve_program(self, solver, **options)
+
+    def sizes(self) -> dict:
+        """SDP size summary: PSD block sizes, equality rows, decision variables."""
+        a, _, _ = self.equality_rows()
+        return {"psd_blocks": [b.size for b in self.blocks], "n_eq": int(a.shape[0]), "n_vars": int(self.ndec)}
+
+    def value(self, expr: AffinePoly, x: np.ndarray) -> Polynomial:
+        """Polynomial value of ``expr`` at decision vector ``x``."""
+        return expr.value(x)

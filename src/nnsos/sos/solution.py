@@ -1,0 +1,79 @@
+"""Solving an SOS program end to end and mapping the answer back (the inverse half of the reduction chain).
+
+``solve_program``: program -> :func:`~nnsos.sos.conic.assemble` -> :func:`~nnsos.sos.conic.presolve` ->
+backend -> ``PresolveMap.to_full`` -> ``ConicMap.to_program`` -> :class:`SOSSolution`, whose Gram matrices
+and multiplier polynomials are what the certificate check (:mod:`nnsos.check.certificate`) re-examines.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from nnsos.poly.affine import AffinePoly
+from nnsos.poly.polynomial import Polynomial
+from nnsos.solvers.base import SolverOptions, SolverResult, Status, get_backend
+from nnsos.sos.conic import PresolveInfeasible, presolve
+from nnsos.sos.program import GramBlock, SOSProgram, smat
+
+
+@dataclass
+class SOSSolution:
+    """A solved (or failed) SOS program.
+
+    Attributes
+    ----------
+    status
+        Common :class:`~nnsos.solvers.base.Status`.
+    x
+        Decision vector in program order, or ``None`` when the solver returned no usable point.
+    timing
+        ``assemble_s``, ``presolve_s``, ``solve_s`` (seconds).
+    """
+
+    program: SOSProgram
+    status: Status
+    x: np.ndarray | None
+    result: SolverResult
+    timing: dict = field(default_factory=dict)
+    presolve_info: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        """A primal point is available (status optimal or inaccurate)."""
+        return self.x is not None
+
+    def gram(self, block: GramBlock | int) -> np.ndarray:
+        """The Gram matrix of a block."""
+        blk = self.program.blocks[block] if isinstance(block, int) else block
+        return smat(self.x[blk.offset: blk.offset + blk.nsvec], blk.size)
+
+    def value(self, expr: AffinePoly) -> Polynomial:
+        """Polynomial value of an affine expression at the solution."""
+        return expr.value(self.x)
+
+    def scalar(self, expr: AffinePoly) -> float:
+        """Value of a scalar expression."""
+        return float(expr.value(self.x).coefficient([0] * expr.nvars))
+
+
+def solve_program(program: SOSProgram, solver: str = "clarabel", **options) -> SOSSolution:
+    """Assemble, presolve, solve and invert. Solver failures become statuses, never exceptions."""
+    backend = get_backend(solver)
+    opts = options.pop("solver_options", None) or SolverOptions(**options)
+    t0 = time.perf_counter()
+    data, cmap = program.to_conic()
+    t1 = time.perf_counter()
+    try:
+        reduced, pmap = presolve(data, remove_dependent=backend.NEEDS_INDEPENDENT_ROWS)
+    except PresolveInfeasible as exc:
+        res = SolverResult(Status.INFEASIBLE, None, solver, "presolve", 0.0, message=str(exc))
+        return SOSSolution(program, res.status, None, res, {"assemble_s": t1 - t0, "presolve_s": 0.0, "solve_s": 0.0})
+    t2 = time.perf_counter()
+    res = backend.solve(reduced, opts)
+    t3 = time.perf_counter()
+    x = cmap.to_program(pmap.to_full(res.x)) if res.x is not None else None
+    timing = {"assemble_s": t1 - t0, "presolve_s": t2 - t1, "solve_s": t3 - t2}
+    info = {"dropped_rows": pmap.dropped_rows, "pinned_free": pmap.pinned_free, **reduced.summary()}
+    return SOSSolution(program, res.status, x, res, timing, info)
