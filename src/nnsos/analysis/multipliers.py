@@ -1,0 +1,98 @@
+"""Multiplier families: the selectable building blocks of Positivstellensatz-type SOS identities.
+
+Each function adds decision variables to an :class:`~nnsos.sos.program.SOSProgram` and returns the affine
+polynomial to subtract from an identity's left-hand side. Degrees are *planned* against the identity's
+target degree ``D`` so that no multiplier creates a monomial the remainder cannot match:
+
+* :func:`sos_times` -- ``sigma(z) g(z)`` with ``sigma`` SOS of degree ``<= D - deg g`` (``sigma^{Delta V}_ineq``);
+  ``no_constant`` drops the constant monomial from ``sigma``'s basis, which is required when the identity
+  is tight at the equilibrium and ``g`` is strictly positive there;
+* :func:`scalar_times` -- ``c g`` with ``c >= 0`` (the products ``g_i q`` that problem B fixes);
+* :func:`free_times` -- ``p(z) h(z)`` with ``p`` free of degree ``<= D - deg h`` (``p^{Delta V}_eq``);
+* :func:`pair_products` -- the products ``g_i g_j`` (Schmuedgen-type terms, paper's remark on products).
+"""
+from __future__ import annotations
+
+from itertools import combinations
+from typing import Sequence
+
+import numpy as np
+
+from nnsos.poly.affine import AffinePoly
+from nnsos.poly.basis import monomials
+from nnsos.poly.polynomial import Polynomial
+from nnsos.sos.program import SOSProgram
+
+
+def zero_expr(prog: SOSProgram) -> AffinePoly:
+    """The zero affine polynomial in the program's variables."""
+    return AffinePoly.from_poly(Polynomial.zero(prog.nvars), prog.ndec)
+
+
+def sos_times(prog: SOSProgram, g: Polynomial, target_degree: int, variables: Sequence[int] | None = None,
+              no_constant: bool = True, name: str = "sigma") -> AffinePoly | None:
+    """``sigma * g`` with ``sigma`` SOS on monomials of degree ``[1 or 0, (D - deg g) // 2]``.
+
+    Returns ``None`` when no monomial fits the degree budget.
+    """
+    top = (target_degree - g.degree) // 2
+    low = 1 if no_constant else 0
+    if top < low:
+        return None
+    basis = monomials(prog.nvars, top, low, variables)
+    sigma, _ = prog.sos_poly(basis, name)
+    return sigma * g
+
+
+def scalar_times(prog: SOSProgram, g: Polynomial, name: str = "c") -> AffinePoly:
+    """``c * g`` with a scalar ``c >= 0``."""
+    c = prog.scalar(name, nonneg=True)
+    return c * g
+
+
+def free_times(prog: SOSProgram, h: Polynomial, target_degree: int, variables: Sequence[int] | None = None,
+               min_degree: int = 0, name: str = "p") -> AffinePoly | None:
+    """``p * h`` with ``p`` free of degree ``<= D - deg h``; ``None`` if no monomial fits.
+
+    ``min_degree`` is the lowest monomial degree the identity's remainder can match: monomials ``mu`` of
+    ``p`` with ``deg mu + mindeg h < min_degree`` would only produce terms that must cancel exactly, so
+    they are left out.
+    """
+    top = target_degree - h.degree
+    low = max(0, min_degree - h.min_degree)
+    if top < low:
+        return None
+    p = prog.free_poly(monomials(prog.nvars, top, low, variables), name)
+    return p * h
+
+
+def pair_products(g: Sequence[Polynomial], which: str = "linear") -> list[tuple[int, int, Polynomial]]:
+    """Products ``g_i g_j`` (``i < j``): ``"none"``, ``"linear"`` (both factors of degree 1) or ``"all"``."""
+    if which == "none":
+        return []
+    idx = [i for i, gi in enumerate(g) if which == "all" or gi.degree == 1]
+    return [(i, j, g[i] * g[j]) for i, j in combinations(idx, 2)]
+
+
+def identity_degree(*polys: Polynomial | AffinePoly) -> int:
+    """Even degree bound ``D`` of an identity whose left-hand side contains ``polys``."""
+    deg = 0
+    for p in polys:
+        exps = p.exps
+        if exps.shape[0]:
+            deg = max(deg, int(exps.sum(axis=1).max()))
+    return int(deg + (deg % 2))
+
+
+def accumulate(terms: Sequence[AffinePoly | None], prog: SOSProgram) -> AffinePoly:
+    """Sum of the non-``None`` terms (zero if none)."""
+    out = zero_expr(prog)
+    for t in terms:
+        if t is not None:
+            out = out + t
+    return out
+
+
+def lyapunov_basis(nvars: int, n_state: int, degree: int) -> np.ndarray:
+    """``nu(x)``: monomials of degree ``1..degree/2`` in the state variables only (no constant)."""
+    return monomials(nvars, degree // 2, 1, range(n_state))

@@ -1,0 +1,164 @@
+"""Semialgebraic description of a closed loop: the sets ``K_phi`` and ``K_L`` (eq:SemialgebraicNetworkSet,
+eq:SemialgebraicComposedLoopSet), in shifted coordinates, with the preprocessing that keeps the SOS programs
+strictly feasible.
+
+From a :class:`~nnsos.models.loop.NeuralLoop` this module builds :class:`LoopSets`:
+
+* variables ``dz = [x, dlambda]``: the state and the lifting variables (non-identity neuron outputs and
+  activation auxiliaries) **shifted by their equilibrium values**;
+* identity neurons are eliminated: their outputs are affine in the other variables and are substituted;
+* ``g(dz) >= 0`` (graph inequalities plus the activations' valid redundant bounds), ``h(dz) = 0``;
+* ``xplus(dz)``: the successor state as polynomials (``x+ - f(x, u) = 0`` is eliminated by substitution);
+* ``I0``: the inequalities that vanish at the equilibrium (used by the reduced parameterisation).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from nnsos.models.loop import NeuralLoop
+from nnsos.poly.polynomial import Polynomial
+
+ZERO_TOL = 1e-9
+SNAP_TOL = 1e-10
+
+
+def _exact_zero_constant(p: Polynomial, what: str, must_vanish: bool) -> Polynomial:
+    """Remove the rounding-level constant term of a polynomial that vanishes at the equilibrium.
+
+    The equilibrium is computed in floating point, so ``h(0)``, ``x+(0)`` and the active ``g_i(0)`` come out
+    as ``1e-17`` instead of ``0``; left in, they create monomials no SOS remainder can match.
+    """
+    c = p.coefficient([0] * p.nvars)
+    if abs(c) <= SNAP_TOL:
+        return p - c if c else p
+    if must_vanish:
+        from nnsos.errors import EquilibriumError
+
+        raise EquilibriumError(f"{what} is {c:.3g} at the equilibrium instead of 0")
+    return p
+
+
+@dataclass
+class LoopSets:
+    """Polynomial data of a loop in shifted lifted coordinates ``dz = [x, dlambda]`` (see module docstring)."""
+
+    loop: NeuralLoop
+    names: list[str]
+    n: int
+    xplus: list[Polynomial]
+    g: list[Polynomial]
+    g_tags: list[str]
+    h: list[Polynomial]
+    h_tags: list[str]
+    lambda0: np.ndarray
+    kept_neurons: np.ndarray
+    aux_slices: list[slice] = field(default_factory=list)
+
+    @property
+    def nz(self) -> int:
+        """Number of SOS variables."""
+        return len(self.names)
+
+    def I0(self, tol: float = ZERO_TOL) -> list[int]:
+        """Indices of inequalities with ``g_i = 0`` at the equilibrium (the paper's ``I_0``)."""
+        return [i for i, gi in enumerate(self.g) if abs(gi(np.zeros(self.nz))) <= tol]
+
+    def lift(self, x: np.ndarray) -> np.ndarray:
+        """Shifted lifted coordinates ``dz(x)`` for a batch of states (the forward pass)."""
+        x = np.atleast_2d(np.asarray(x, dtype=float))
+        w = self.loop.neurons(x)
+        v = x @ self.loop.C.T + w @ self.loop.D.T + self.loop.b
+        cols = [x, w[:, self.kept_neurons]]
+        for i, sl in zip(self.kept_neurons, self.aux_slices):
+            if sl.stop > sl.start:
+                cols.append(self.loop.activations[i].aux_values(v[:, i]).reshape(x.shape[0], -1))
+        z = np.hstack(cols)
+        return z - np.concatenate([np.zeros(self.n), self.lambda0])
+
+    def lifting_table(self) -> dict:
+        """Names and meaning of the lifting variables, for result.json (``lifting``)."""
+        out = {}
+        for k, name in enumerate(self.names[self.n:]):
+            out[name] = {"equilibrium_value": float(self.lambda0[k]),
+                         "meaning": f"shifted lifting variable: {name} minus its value at the equilibrium"}
+        return out
+
+
+def build_loop_sets(loop: NeuralLoop, redundant: bool = True) -> LoopSets:
+    """Build :class:`LoopSets`: eliminate identity neurons, shift to the equilibrium, collect ``g`` and ``h``.
+
+    Parameters
+    ----------
+    loop
+        The closed loop; its origin must be an equilibrium (checked, raises ``EquilibriumError``).
+    redundant
+        Add the activations' valid redundant inequalities (recommended: keeps SDPs strictly feasible).
+    """
+    w0 = loop.check_equilibrium()
+    w0 = np.where(np.abs(w0) <= SNAP_TOL, 0.0, w0)
+    n, n_w = loop.n, loop.n_w
+    ident = np.array([a.is_identity for a in loop.activations], dtype=bool)
+    kept = np.flatnonzero(~ident)
+    elim = np.flatnonzero(ident)
+    v0 = loop.C @ np.zeros(n) + loop.D @ w0 + loop.b
+    aux_sizes = [loop.activations[i].n_aux for i in kept]
+    aux0 = [loop.activations[i].aux_values(np.array([v0[i]])).reshape(-1) for i in kept]
+    n_lam = kept.size + sum(aux_sizes)
+    nz = n + n_lam
+    zv = Polynomial.variables(nz)
+    lambda0 = np.concatenate([w0[kept]] + aux0) if n_lam else np.zeros(0)
+    # kept neuron outputs and auxiliaries in terms of dz
+    w_poly: list[Polynomial | None] = [None] * n_w
+    for k, i in enumerate(kept):
+        w_poly[i] = zv[n + k] + float(w0[i])
+    aux_polys, aux_slices, pos = [], [], n + kept.size
+    for k, size in enumerate(aux_sizes):
+        aux_polys.append([zv[pos + j] + float(aux0[k][j]) for j in range(size)])
+        aux_slices.append(slice(pos - n - kept.size, pos - n - kept.size + size))
+        pos += size
+    # identity neurons: (I - D_EE) w_E = C_E x + D_EK w_K + b_E
+    if elim.size:
+        m = np.linalg.inv(np.eye(elim.size) - loop.D[np.ix_(elim, elim)])
+        rhs_x = m @ loop.C[elim]
+        rhs_k = m @ loop.D[np.ix_(elim, kept)]
+        rhs_b = m @ loop.b[elim]
+        for r, i in enumerate(elim):
+            p = Polynomial.constant(nz, float(rhs_b[r]))
+            for j in range(n):
+                p = p + zv[j] * float(rhs_x[r, j])
+            for k, jk in enumerate(kept):
+                p = p + w_poly[jk] * float(rhs_k[r, k])
+            w_poly[i] = _exact_zero_constant(p - float(w0[i]), f"identity neuron {loop.neuron_names[i]}", True) + float(w0[i])
+    x_polys = zv[:n]
+    pre = []
+    for i in range(n_w):
+        p = Polynomial.constant(nz, float(loop.b[i]))
+        for j in range(n):
+            p = p + x_polys[j] * float(loop.C[i, j])
+        for j in range(n_w):
+            if loop.D[i, j]:
+                p = p + w_poly[j] * float(loop.D[i, j])
+        v0i = 0.0 if abs(v0[i]) <= SNAP_TOL else float(v0[i])
+        pre.append(_exact_zero_constant(p - v0i, f"pre-activation of {loop.neuron_names[i]}", True) + v0i)
+    g, g_tags, h, h_tags = [], [], [], []
+    for k, i in enumerate(kept):
+        act = loop.activations[i]
+        graph = act.graph(pre[i], w_poly[i], aux_polys[k])
+        label = loop.neuron_names[i]
+        g += graph.ineq
+        g_tags += [f"{label}:{act.name}:g{j}" for j in range(len(graph.ineq))]
+        if redundant:
+            g += graph.redundant
+            g_tags += [f"{label}:{act.name}:bound{j}" for j in range(len(graph.redundant))]
+        h += graph.eq
+        h_tags += [f"{label}:{act.name}:h{j}" for j in range(len(graph.eq))]
+    subs = list(x_polys) + [w_poly[i] for i in range(n_w)]
+    xplus = [_exact_zero_constant(f.compose(subs), f"x+[{j}]", True) for j, f in enumerate(loop.F)]
+    h = [_exact_zero_constant(p, f"equality {t}", True) for p, t in zip(h, h_tags)]
+    g = [_exact_zero_constant(p, f"inequality {t}", False) for p, t in zip(g, g_tags)]
+    names = list(loop.state_names) + [f"d{loop.neuron_names[i]}" for i in kept]
+    for k, i in enumerate(kept):
+        names += [f"d{loop.neuron_names[i]}_aux{j}" for j in range(aux_sizes[k])]
+    return LoopSets(loop, names, n, xplus, g, g_tags, h, h_tags, lambda0, kept, aux_slices)
