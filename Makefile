@@ -1,0 +1,32 @@
+# nnsos: `make demo` and `make test` work on a fresh machine (they create .venv and install everything).
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+export OMP_NUM_THREADS := 1
+
+.PHONY: demo test test-slow fuzz bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e ".[test,bench,torch]"
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/nnsos example msd
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+test-slow: $(STAMP)
+	$(PY) -m pytest -q -m slow
+
+fuzz: $(STAMP)
+	NNSOS_FUZZ_EXAMPLES=10000 $(PY) -m pytest -q -m fuzz
+
+bench: $(STAMP)
+	$(PY) bench/bench_build.py
+
+clean:
+	rm -rf $(VENV) results .pytest_cache .hypothesis

@@ -1,0 +1,105 @@
+"""Command line: ``nnsos verify | example | check``.
+
+Exit codes: 0 stability certified, 1 not certified, 2 bad input or internal error (one line on stderr;
+``--debug`` shows the traceback).
+"""
+from __future__ import annotations
+
+import os
+import sys
+import time
+import traceback
+from pathlib import Path
+from typing import Optional
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import typer  # noqa: E402
+from rich.console import Console  # noqa: E402
+
+from nnsos.errors import NNSOSError  # noqa: E402
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, help="SOS stability verification of neural-network control loops.")
+console = Console(stderr=True)
+
+
+def _fail(exc: BaseException, debug: bool) -> None:
+    if debug:
+        traceback.print_exc()
+    msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    kind = "error" if isinstance(exc, NNSOSError) else f"internal error ({type(exc).__name__})"
+    print(f"nnsos: {kind}: {msg}", file=sys.stderr)
+    raise typer.Exit(2)
+
+
+def _run(problem, method: Optional[str], solver: str, out: Optional[Path], debug: bool, time_limit: Optional[float]) -> None:
+    from nnsos.problem import run_method
+    from nnsos.report.writer import write_outputs
+
+    out = out or Path("results") / problem.name
+    method = method or problem.method
+    console.print(f"[bold]nnsos[/bold] {problem.name}: method [cyan]{method}[/cyan], solver [cyan]{solver}[/cyan]")
+    t0 = time.perf_counter()
+    opts = {"time_limit": time_limit} if time_limit else None
+    result = run_method(problem, method, solver, opts)
+    data = write_outputs(result, problem, out)
+    colour = "green" if result.certified else "yellow"
+    console.print(f"verdict [bold {colour}]{result.verdict}[/bold {colour}]: {result.reason}")
+    chk = result.checks
+    console.print(f"  sdp {data['sdp']}  solver_status {result.solver_status}")
+    console.print(f"  residual_max {chk.get('residual_max')}  gram_min_eig {chk.get('gram_min_eig')}  "
+                  f"sound {chk.get('sound')}  simulation_violations {chk.get('simulation_violations')}")
+    console.print("  timing " + ", ".join(f"{k} {v:.3f}s" for k, v in result.timing.items()))
+    console.print(f"  wrote {out / 'result.json'}, {out / 'report.md'} ({time.perf_counter() - t0:.2f}s)")
+    raise typer.Exit(0 if result.certified else 1)
+
+
+@app.command()
+def verify(problem_file: Path = typer.Argument(..., help="problem YAML file"),
+           method: Optional[str] = typer.Option(None, help="global | local | local-sdp-only"),
+           solver: str = typer.Option("clarabel", help="clarabel | scs | cvxopt | mosek"),
+           out: Optional[Path] = typer.Option(None, help="output folder (default results/<name>/)"),
+           time_limit: Optional[float] = typer.Option(None, help="solver time limit per SDP, seconds"),
+           debug: bool = typer.Option(False, help="show tracebacks")) -> None:
+    """Verify the closed loop described by a problem file."""
+    try:
+        from nnsos.io.problem_file import load_problem
+
+        problem = load_problem(problem_file)
+        _run(problem, method, solver, out, debug, time_limit)
+    except typer.Exit:
+        raise
+    except Exception as exc:  # noqa: BLE001 - every failure becomes exit code 2 with one line
+        _fail(exc, debug)
+
+
+@app.command()
+def example(name: Optional[str] = typer.Argument(None, help="example name (see --list)"),
+            list_: bool = typer.Option(False, "--list", help="list the built-in examples"),
+            method: Optional[str] = typer.Option(None, help="global | local | local-sdp-only"),
+            solver: str = typer.Option("clarabel", help="clarabel | scs | cvxopt | mosek"),
+            out: Optional[Path] = typer.Option(None, help="output folder (default results/<name>/)"),
+            time_limit: Optional[float] = typer.Option(None, help="solver time limit per SDP, seconds"),
+            debug: bool = typer.Option(False, help="show tracebacks")) -> None:
+    """Run a built-in example from the paper."""
+    try:
+        from nnsos.examples import describe, get_example
+
+        if list_ or name is None:
+            for key, text in describe().items():
+                print(f"{key:16s} {text}")
+            raise typer.Exit(0)
+        _run(get_example(name), method, solver, out, debug, time_limit)
+    except typer.Exit:
+        raise
+    except Exception as exc:  # noqa: BLE001
+        _fail(exc, debug)
+
+
+def main() -> None:
+    """Console-script entry point."""
+    app()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,440 @@
+"""Semialgebraic mimics of the logistic function and arctan, and provable enclosures of true smooth activations.
+
+Two kinds of activations live here (see section "Expanded Set of Semialgebraic Activation Functions" of the
+paper):
+
+* **Mimics** (exact semialgebraic graphs, like ``eq:tanhSAapprox``): ``sigmoid_approx`` is
+  ``(1 + lambda_tanh(v / 2)) / 2`` and ``arctan_approx`` is ``(pi/2) lambda_tanh(v)``, where
+  ``lambda_tanh(u) = c u / sqrt(1 + (c u)^2)``. Both are the family ``alpha + beta lambda_tanh(gamma v)``.
+* **Enclosures of the true functions** tanh, softplus, logistic and arctan (the paper's remark after
+  ``eq:tanhSAapprox``): ``y = approx(v) + delta`` with one lifting variable ``delta`` per neuron,
+  ``delta^2 <= Delta``, and the approximation's exact graph written in ``y' = y - delta``. For tanh this is
+  ``v (y - delta) >= 0, delta^2 <= Delta, (y - delta)^2 (1 + (c v)^2) = (c v)^2``.
+
+How ``Delta`` is made provably valid (:func:`sup_error_bound`). Let ``e = f - approx``. On a grid
+``t_0 < ... < t_m`` (``sinh``-spaced, so dense near 0 and geometric far out, with a node at 0) each interval
+``[a, b]`` lies on one side of 0, where ``f'`` and ``approx'`` are both monotone (checked analytically for each
+pair below). Hence ``L_ab = max |f'(s) - approx'(t)|`` over the corners ``s, t in {a, b}`` bounds ``|e'|`` on
+``[a, b]``, and ``|e(x)| <= min(|e(a)| + L_ab (x - a), |e(b)| + L_ab (b - x)) <= (|e(a)| + |e(b)| + L_ab (b - a)) / 2``.
+Beyond the last node ``X`` (when the domain is all of R) both functions approach the same asymptote
+monotonically from the same side, so ``|e| <= max(gap_f(X), gap_approx(X))`` (the ``tail`` methods). The
+bound is multiplied by ``1 + 1e-6`` and increased by ``1e-12``, which dominates the rounding of the
+(stably evaluated) float64 computation, and squared to give ``Delta``.
+
+With ``domain_bound = B`` the grid ends at ``B``, ``Delta`` is smaller, and the graph gets the extra inequality
+``B^2 - v^2 >= 0``: the set then encloses the true graph *restricted to* ``|v| <= B``, which is only sound in
+an analysis whose region keeps the pre-activation within ``B`` (``domain_bound`` tells the analysis layer).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, ClassVar
+
+import numpy as np
+from scipy.optimize import minimize_scalar
+from scipy.special import expit
+
+from nnsos.errors import InputError
+from nnsos.models.activations import Activation, ActivationGraph, SoftplusApprox, register_activation
+from nnsos.poly.polynomial import Polynomial
+
+C_TANH = 1.171  # minimax value for tanh (1.17086...); the paper's figure fig:ApproximateActivationFunctions
+C_SP = float(np.log(2.0) ** 2)  # the paper's choice: exact at v = 0 (the minimax value is 0.38096...)
+C_ARCTAN = 0.5051  # minimax value for arctan (0.50508...), reproduced by minimax_c(ArctanEnclosure)
+SAFETY_REL, SAFETY_ABS = 1e-6, 1e-12
+_GRID_STEP, _GRID_REACH = 2e-5, 1e6  # sinh-grid step and reach, in units of the function's length scale
+_SUP_CACHE: dict[tuple, float] = {}
+
+
+def sup_error_bound(error: Callable[[np.ndarray], np.ndarray],
+                    derivatives: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
+                    tail: Callable[[float], float], scale: float, domain_bound: float | None = None) -> float:
+    """Rigorous upper bound on ``sup |f - approx|`` over ``|v| <= domain_bound`` (all of R for ``None``).
+
+    Parameters
+    ----------
+    error
+        ``v -> f(v) - approx(v)``, evaluated stably.
+    derivatives
+        ``v -> (f'(v), approx'(v))``; both must be monotone on ``(-inf, 0]`` and on ``[0, inf)``.
+    tail
+        ``X -> bound on |f - approx|`` over ``|v| >= X`` (used only without ``domain_bound``).
+    scale
+        Length scale of the functions (grid spacing near 0 is ``scale * 2e-5``).
+    domain_bound
+        Half-width of the domain, or ``None`` for all of R.
+
+    Returns
+    -------
+    float
+        The bound including the safety factor described in the module docstring.
+    """
+    reach = scale * _GRID_REACH if domain_bound is None else float(domain_bound)
+    n = int(np.ceil(np.arcsinh(reach / scale) / _GRID_STEP))
+    half = scale * np.sinh(np.linspace(0.0, np.arcsinh(reach / scale), n + 1))
+    half[-1] = reach
+    best = 0.0
+    for side in (half, -half):
+        a, b = side[:-1], side[1:]
+        e = np.abs(error(side))
+        fa, ga = derivatives(a)
+        fb, gb = derivatives(b)
+        lip = np.max(np.abs(np.stack([fa - ga, fa - gb, fb - ga, fb - gb])), axis=0)
+        best = max(best, float(np.max((e[:-1] + e[1:] + lip * np.abs(b - a)) / 2)))
+    if domain_bound is None:
+        best = max(best, float(tail(reach)))
+    return best * (1 + SAFETY_REL) + SAFETY_ABS
+
+
+def _sech2(u: np.ndarray) -> np.ndarray:
+    t = np.exp(-2 * np.abs(u))
+    return 4 * t / (1 + t) ** 2
+
+
+class _SigmoidalApprox(Activation):
+    """``alpha + beta lambda_tanh(gamma v)`` with ``lambda_tanh`` of eq:tanhSAapprox (``c`` set by subclasses).
+
+    Graph in ``s = y - alpha``: ``v s >= 0, s^2 (1 + (c gamma v)^2) = beta^2 (c gamma v)^2``; redundant
+    ``beta^2 - s^2 >= 0``.
+    """
+
+    alpha: ClassVar[float] = 0.0
+    beta: ClassVar[float] = 1.0
+    gamma: ClassVar[float] = 1.0
+
+    @property
+    def c(self) -> float:
+        """Steepness ``c`` of ``lambda_tanh``."""
+        raise NotImplementedError
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.c) and self.c > 0):
+            raise InputError(f"{self.name}: expected a positive finite c, got {self.c}")
+
+    def approx(self, v: np.ndarray) -> np.ndarray:
+        """The semialgebraic function ``alpha + beta lambda_tanh(gamma v)``."""
+        cu = self.c * self.gamma * np.asarray(v, dtype=float)
+        return self.alpha + self.beta * cu / np.sqrt(1 + cu * cu)
+
+    def approx_derivative(self, v: np.ndarray) -> np.ndarray:
+        """Derivative of :meth:`approx`."""
+        k = self.c * self.gamma
+        cu = k * np.asarray(v, dtype=float)
+        return self.beta * k / (1 + cu * cu) ** 1.5
+
+    def forward(self, v):
+        return self.approx(v)
+
+    def derivative(self, v):
+        return self.approx_derivative(v)
+
+    @property
+    def slope_range(self) -> tuple[float, float]:
+        """Bounds on the slope (used by the well-posedness test of implicit networks)."""
+        return 0.0, self.beta * self.c * self.gamma
+
+    def graph(self, v: Polynomial, y: Polynomial, aux: list[Polynomial]) -> ActivationGraph:
+        s = y - self.alpha
+        cu2 = (v * (self.c * self.gamma)) ** 2
+        return ActivationGraph([v * s], [s * s * (cu2 + 1.0) - cu2 * self.beta ** 2], [self.beta ** 2 - s * s])
+
+
+@register_activation
+@dataclass
+class SigmoidApprox(_SigmoidalApprox):
+    """Logistic mimic ``(1 + lambda_tanh(v / 2)) / 2``, since ``logistic(v) = (1 + tanh(v / 2)) / 2``."""
+
+    c_tanh: float = C_TANH
+    name: ClassVar[str] = "sigmoid_approx"
+    alpha: ClassVar[float] = 0.5
+    beta: ClassVar[float] = 0.5
+    gamma: ClassVar[float] = 0.5
+
+    @property
+    def c(self) -> float:
+        return self.c_tanh
+
+    def params(self):
+        return {"c_tanh": self.c_tanh}
+
+
+@register_activation
+@dataclass
+class ArctanApprox(_SigmoidalApprox):
+    """Arctan mimic ``(pi / 2) lambda_tanh(v)`` with ``c = c_arctan`` (minimax-fitted default)."""
+
+    c_arctan: float = C_ARCTAN
+    name: ClassVar[str] = "arctan_approx"
+    beta: ClassVar[float] = float(np.pi / 2)
+
+    @property
+    def c(self) -> float:
+        return self.c_arctan
+
+    def params(self):
+        return {"c_arctan": self.c_arctan}
+
+
+class _Enclosure(Activation):
+    """Enclosure ``y = approx(v) + delta``, ``delta^2 <= Delta`` of a true activation (module docstring)."""
+
+    n_aux: ClassVar[int] = 1
+    domain_bound: float | None
+
+    def _check_domain(self) -> None:
+        b = self.domain_bound
+        if b is not None and not (np.isfinite(b) and b > 0):
+            raise InputError(f"{self.name}.domain_bound: expected a positive finite number or None, got {b}")
+
+    def error(self, v: np.ndarray) -> np.ndarray:
+        """``f(v) - approx(v)``, evaluated stably: the value of the lifting variable ``delta``."""
+        raise NotImplementedError
+
+    def tail(self, x: float) -> float:
+        """Bound on ``|f - approx|`` for ``|v| >= x``."""
+        raise NotImplementedError
+
+    def _derivatives(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+    def _approx_graph(self, v: Polynomial, y: Polynomial) -> ActivationGraph:
+        raise NotImplementedError
+
+    @property
+    def scale(self) -> float:
+        """Length scale of the pre-activation over which the functions vary."""
+        return 1.0
+
+    @property
+    def sup_error(self) -> float:
+        """Rigorous bound on ``sup |f - approx|`` over the domain, i.e. ``sqrt(Delta)``."""
+        key = (type(self).__name__, tuple(sorted(self.params().items())))
+        if key not in _SUP_CACHE:
+            _SUP_CACHE[key] = sup_error_bound(self.error, self._derivatives, self.tail, self.scale,
+                                              self.domain_bound)
+        return _SUP_CACHE[key]
+
+    @property
+    def Delta(self) -> float:
+        """The paper's ``Delta``: ``delta^2 <= Delta`` on the whole domain."""
+        return self.sup_error ** 2
+
+    def aux_values(self, v):
+        return self.error(np.ravel(v)).reshape(-1, 1)
+
+    def graph(self, v, y, aux):
+        d = aux[0]
+        base = self._approx_graph(v, y - d)
+        ineq = base.ineq + [self.Delta - d * d]
+        if self.domain_bound is not None:
+            ineq.append(self.domain_bound ** 2 - v * v)
+        return ActivationGraph(ineq, base.eq, base.redundant)
+
+
+class _SigmoidalEnclosure(_Enclosure, _SigmoidalApprox):
+    """Enclosure of ``alpha + beta g(gamma v)`` for ``g`` odd, increasing, with limits ``+-1``.
+
+    Monotone derivatives on each half-line: ``g'`` and ``lambda_tanh'`` both decrease in ``|u|``. Tail: for
+    ``u >= U`` both ``g`` and ``lambda_tanh`` increase to 1, so ``|e| <= beta max(1 - g(U), 1 - lambda(U))``
+    (and symmetrically for ``u <= -U``).
+    """
+
+    def __post_init__(self) -> None:
+        _SigmoidalApprox.__post_init__(self)
+        self._check_domain()
+
+    def _g(self, u: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def _g_prime(self, u: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def _g_gap(self, u: float) -> float:
+        """``1 - g(u)`` for ``u > 0``, evaluated stably."""
+        raise NotImplementedError
+
+    def forward(self, v):
+        return self.alpha + self.beta * self._g(self.gamma * np.asarray(v, dtype=float))
+
+    def derivative(self, v):
+        return self.beta * self.gamma * self._g_prime(self.gamma * np.asarray(v, dtype=float))
+
+    def error(self, v):
+        u = self.gamma * np.asarray(v, dtype=float)
+        cu = self.c * u
+        return self.beta * (self._g(u) - cu / np.sqrt(1 + cu * cu))
+
+    @property
+    def slope_range(self) -> tuple[float, float]:
+        return 0.0, self.beta * self.gamma * float(self._g_prime(np.zeros(1))[0])
+
+    @property
+    def scale(self) -> float:
+        return 1.0 / (self.gamma * max(1.0, self.c))
+
+    def tail(self, x):
+        u = self.gamma * x
+        r = np.sqrt(1 + (self.c * u) ** 2)
+        return self.beta * max(self._g_gap(u), 1.0 / (r * (r + self.c * u)))
+
+    def _derivatives(self, v):
+        return self.derivative(v), self.approx_derivative(v)
+
+    def _approx_graph(self, v, y):
+        return _SigmoidalApprox.graph(self, v, y, [])
+
+
+class _TanhCore:
+    def _g(self, u):
+        return np.tanh(u)
+
+    def _g_prime(self, u):
+        return _sech2(u)
+
+    def _g_gap(self, u):
+        t = np.exp(-2 * u)
+        return 2 * t / (1 + t)
+
+
+@register_activation
+@dataclass
+class TanhEnclosure(_TanhCore, _SigmoidalEnclosure):
+    """True ``tanh`` enclosed around eq:tanhSAapprox: ``y = lambda_tanh(v) + delta``, ``delta^2 <= Delta``."""
+
+    c_tanh: float = C_TANH
+    domain_bound: float | None = None
+    name: ClassVar[str] = "tanh"
+
+    @property
+    def c(self) -> float:
+        return self.c_tanh
+
+    def params(self):
+        return {"c_tanh": self.c_tanh, "domain_bound": self.domain_bound}
+
+
+@register_activation
+@dataclass
+class SigmoidEnclosure(_TanhCore, _SigmoidalEnclosure):
+    """True logistic ``1 / (1 + e^-v) = (1 + tanh(v / 2)) / 2`` enclosed around :class:`SigmoidApprox`."""
+
+    c_tanh: float = C_TANH
+    domain_bound: float | None = None
+    name: ClassVar[str] = "sigmoid"
+    alpha: ClassVar[float] = 0.5
+    beta: ClassVar[float] = 0.5
+    gamma: ClassVar[float] = 0.5
+
+    @property
+    def c(self) -> float:
+        return self.c_tanh
+
+    def forward(self, v):
+        return expit(np.asarray(v, dtype=float))
+
+    def params(self):
+        return {"c_tanh": self.c_tanh, "domain_bound": self.domain_bound}
+
+
+@register_activation
+@dataclass
+class ArctanEnclosure(_SigmoidalEnclosure):
+    """True ``arctan`` enclosed around :class:`ArctanApprox`: ``g = (2 / pi) arctan``."""
+
+    c_arctan: float = C_ARCTAN
+    domain_bound: float | None = None
+    name: ClassVar[str] = "arctan"
+    beta: ClassVar[float] = float(np.pi / 2)
+
+    @property
+    def c(self) -> float:
+        return self.c_arctan
+
+    def _g(self, u):
+        return np.arctan(u) / self.beta
+
+    def _g_prime(self, u):
+        return 1.0 / (self.beta * (1 + np.asarray(u, dtype=float) ** 2))
+
+    def _g_gap(self, u):
+        return float(np.arctan(1.0 / u)) / self.beta
+
+    def params(self):
+        return {"c_arctan": self.c_arctan, "domain_bound": self.domain_bound}
+
+
+@register_activation
+@dataclass
+class SoftplusEnclosure(_Enclosure):
+    """True ``softplus(v) = ln(1 + e^v)`` enclosed around eq:softplusSAapprox.
+
+    Graph in ``y' = y - delta``: ``y' >= 0, y' - v >= 0, y' (y' - v) = c_sp``, plus ``delta^2 <= Delta``.
+    Monotone derivatives: ``softplus' = logistic`` and ``lambda_sp'(v) = 1/2 + v / (4 sqrt(c_sp + v^2/4))``
+    both increase on all of R. Tail: for ``v >= X`` both ``softplus - v = ln(1 + e^-v)`` and
+    ``lambda_sp - v = c_sp / (sqrt(c_sp + v^2/4) + v/2)`` decrease to 0; for ``v <= -X`` both functions lie in
+    ``(0, value at -X]``, and the two values at ``-X`` equal those at ``X``.
+    """
+
+    c_sp: float = C_SP
+    domain_bound: float | None = None
+    name: ClassVar[str] = "softplus"
+
+    def __post_init__(self) -> None:
+        self._approx = SoftplusApprox(self.c_sp)
+        self._check_domain()
+
+    def forward(self, v):
+        return np.logaddexp(0.0, np.asarray(v, dtype=float))
+
+    def derivative(self, v):
+        return expit(np.asarray(v, dtype=float))
+
+    def _gap(self, v: np.ndarray) -> np.ndarray:
+        """``|lambda_sp(v) - max(v, 0)| = c_sp / (sqrt(c_sp + v^2/4) + |v|/2)``, cancellation-free."""
+        return self.c_sp / (np.sqrt(self.c_sp + v * v / 4) + np.abs(v) / 2)
+
+    def approx(self, v):
+        v = np.asarray(v, dtype=float)
+        return np.maximum(v, 0.0) + self._gap(v)
+
+    def error(self, v):
+        v = np.asarray(v, dtype=float)
+        return np.log1p(np.exp(-np.abs(v))) - self._gap(v)
+
+    def tail(self, x):
+        return float(max(np.log1p(np.exp(-x)), self._gap(np.float64(x))))
+
+    @property
+    def slope_range(self) -> tuple[float, float]:
+        return 0.0, 1.0
+
+    @property
+    def scale(self) -> float:
+        return float(np.sqrt(self.c_sp))
+
+    def _derivatives(self, v):
+        return self.derivative(v), self._approx.derivative(v)
+
+    def _approx_graph(self, v, y):
+        return self._approx.graph(v, y, [])
+
+    def params(self):
+        return {"c_sp": self.c_sp, "domain_bound": self.domain_bound}
+
+
+def minimax_c(cls: type[_Enclosure], bracket: tuple[float, float] = (0.05, 5.0), **params) -> float:
+    """The ``c`` minimising the rigorous error bound of enclosure class ``cls`` (e.g. ``C_ARCTAN``).
+
+    Parameters
+    ----------
+    cls
+        :class:`TanhEnclosure`, :class:`SigmoidEnclosure`, :class:`ArctanEnclosure` or :class:`SoftplusEnclosure`.
+    bracket
+        Search interval for ``c``.
+    params
+        Other constructor arguments (e.g. ``domain_bound``).
+    """
+    field_name = {"tanh": "c_tanh", "sigmoid": "c_tanh", "arctan": "c_arctan", "softplus": "c_sp"}[cls.name]
+    res = minimize_scalar(lambda c: cls(**{field_name: c}, **params).sup_error, bounds=bracket,
+                          method="bounded", options={"xatol": 1e-5})
+    return float(res.x)

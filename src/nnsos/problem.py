@@ -1,0 +1,72 @@
+"""A verification problem: a closed loop plus the settings of every analysis method.
+
+Problem files (:mod:`nnsos.io.problem_file`) and built-in examples (:mod:`nnsos.examples`) both produce a
+:class:`Problem`; :func:`run_method` dispatches to the analysis a method name selects.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from nnsos.analysis.global_stability import GlobalOptions, verify_global
+from nnsos.analysis.local_two_step import LocalOptions, verify_local
+from nnsos.analysis.result import AnalysisResult
+from nnsos.errors import InputError
+from nnsos.models.loop import NeuralLoop
+from nnsos.models.semialgebraic import build_loop_sets
+from nnsos.poly.polynomial import Polynomial
+
+METHODS = ("global", "local", "local-sdp-only")
+
+
+@dataclass
+class Problem:
+    """A closed loop and its analysis settings.
+
+    Parameters
+    ----------
+    name
+        Used for the default output folder ``results/<name>/``.
+    loop
+        The closed loop in neuron form.
+    method
+        Default method when none is given on the command line.
+    region
+        Polynomials ``q_i`` in the state defining ``Q = {x : q_i(x) >= 0}`` (local methods).
+    box
+        ``(lo, hi)`` plotting and sampling box.
+    settings
+        Per-method option overrides, e.g. ``{"global": {"lyapunov_degree": 4}}``.
+    """
+
+    name: str
+    loop: NeuralLoop
+    method: str = "global"
+    region: list[Polynomial] = field(default_factory=list)
+    box: tuple[np.ndarray, np.ndarray] | None = None
+    settings: dict = field(default_factory=dict)
+    description: str = ""
+
+    def plot_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """The box for plots (default ``[-1, 1]^n``)."""
+        if self.box is not None:
+            return self.box
+        return -np.ones(self.loop.n), np.ones(self.loop.n)
+
+
+def run_method(problem: Problem, method: str | None = None, solver: str = "clarabel",
+               solver_options: dict | None = None) -> AnalysisResult:
+    """Run one analysis method on a problem."""
+    method = method or problem.method
+    if method not in METHODS:
+        raise InputError(f"unknown method {method!r}; choose one of: {', '.join(METHODS)}")
+    sets = build_loop_sets(problem.loop)
+    overrides = dict(problem.settings.get("local" if method.startswith("local") else method, {}))
+    if method == "global":
+        opts = GlobalOptions(**overrides)
+        return verify_global(sets, opts, solver, solver_options)
+    if not problem.region:
+        raise InputError(f"method {method!r} needs a region Q (problem entry 'analysis.region')")
+    opts = LocalOptions(q=list(problem.region), box=problem.box, **overrides)
+    return verify_local(sets, opts, solver, solver_options, sdp_only=(method == "local-sdp-only"))

@@ -1,0 +1,91 @@
+"""Write a run's outputs: ``result.json``, PNG figures and a Markdown report, in one output folder."""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from nnsos.analysis.result import AnalysisResult
+from nnsos.problem import Problem
+from nnsos.report import plots
+
+
+def _jsonable(obj):
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        f = float(obj)
+        return f if math.isfinite(f) else str(f)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (np.bool_,)):
+        return bool(obj)
+    return obj
+
+
+def write_json(result: AnalysisResult, problem: Problem, path: Path) -> dict:
+    """Write ``result.json`` and return the dictionary written."""
+    data = {"problem": problem.name, "description": problem.description, "states": list(problem.loop.state_names),
+            **result.to_dict()}
+    data = _jsonable(data)
+    path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+    return data
+
+
+def make_figures(result: AnalysisResult, problem: Problem, out: Path) -> list[Path]:
+    """The figures that fit the problem: phase portrait (2 states), V and Q (1 state), example extras."""
+    figs: list[Path] = []
+    lo, hi = problem.plot_box()
+    if problem.loop.n == 2:
+        regions = []
+        if result.region is not None:
+            regions.append((result.region, result.region_level, "certified region"))
+        for i, q in enumerate(problem.region):
+            regions.append((-q, 0.0, f"Q (q{i} >= 0)"))
+        figs.append(plots.phase_portrait(problem.loop, lo, hi, out / "phase_portrait.png", result.lyapunov, regions,
+                                         title=f"{problem.name}: {result.verdict} ({result.method})"))
+    if problem.name == "msd":
+        figs.append(plots.activation_comparison(out / "activations.png"))
+    if problem.name == "counterexample":
+        from nnsos.examples import counterexample
+
+        figs.append(plots.counterexample_figure(counterexample.paper_lyapunov(), counterexample.Q_BOUND,
+                                                out / "counterexample.png"))
+    return figs
+
+
+def write_report(result: AnalysisResult, problem: Problem, data: dict, figs: list[Path], path: Path) -> None:
+    """A self-contained Markdown report next to the PNGs."""
+    chk = result.checks
+    lines = [f"# nnsos report: {problem.name}", "", problem.description, "",
+             f"- **verdict:** `{result.verdict}`", f"- **reason:** {result.reason}",
+             f"- method `{result.method}`, solver `{result.solver}` (status `{result.solver_status}`)",
+             f"- SDP: PSD blocks {result.sdp.get('psd_blocks')}, {result.sdp.get('n_eq')} equality rows, "
+             f"{result.sdp.get('n_vars')} variables",
+             f"- checks: residual max {chk.get('residual_max')}, remainder Gram min eigenvalue {chk.get('gram_min_eig')}, "
+             f"sound {chk.get('sound')}, simulation violations {chk.get('simulation_violations')}",
+             "- timing (s): " + ", ".join(f"{k} {v:.3f}" for k, v in result.timing.items()), ""]
+    if result.lyapunov is not None:
+        lines += ["## Lyapunov function", "", "```", result.lyapunov.to_string(result.lyapunov_vars, 6), "```", ""]
+    if "lyapunov_gram" in data:
+        lines += ["Eigenvalues of P: " + ", ".join(f"{e:.4g}" for e in data["lyapunov_gram"]["P_eigenvalues"]), ""]
+    if result.region is not None:
+        lines += [f"## Certified region: {{x : V(x) <= {result.region_level:.6g}}}", ""]
+    for f in figs:
+        lines += [f"![{f.stem}]({f.name})", ""]
+    path.write_text("\n".join(lines), encoding="utf-8")
+
+
+def write_outputs(result: AnalysisResult, problem: Problem, out: Path) -> dict:
+    """Write everything for one run into ``out``; returns the JSON data."""
+    out.mkdir(parents=True, exist_ok=True)
+    data = write_json(result, problem, out / "result.json")
+    figs = make_figures(result, problem, out)
+    write_report(result, problem, data, figs, out / "report.md")
+    return data
