@@ -47,7 +47,7 @@ class GlobalOptions:
     lyapunov_degree: int = 4
     products: str = "linear"
     samples: int = 10_000
-    steps: int = 30
+    steps: int = 10
     seed: int = 0
 
 

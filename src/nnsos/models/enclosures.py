@@ -42,7 +42,7 @@ C_TANH = 1.171  # minimax value for tanh (1.17086...); the paper's figure fig:Ap
 C_SP = float(np.log(2.0) ** 2)  # the paper's choice: exact at v = 0 (the minimax value is 0.38096...)
 C_ARCTAN = 0.5051  # minimax value for arctan (0.50508...), reproduced by minimax_c(ArctanEnclosure)
 SAFETY_REL, SAFETY_ABS = 1e-6, 1e-12
-_GRID_STEP, _GRID_REACH = 2e-5, 1e6  # sinh-grid step and reach, in units of the function's length scale
+_GRID_STEP, _GRID_REACH = 1e-4, 1e6  # sinh-grid step and reach, in units of the function's length scale
 _SUP_CACHE: dict[tuple, float] = {}
 
 
@@ -60,7 +60,7 @@ def sup_error_bound(error: Callable[[np.ndarray], np.ndarray],
     tail
         ``X -> bound on |f - approx|`` over ``|v| >= X`` (used only without ``domain_bound``).
     scale
-        Length scale of the functions (grid spacing near 0 is ``scale * 2e-5``).
+        Length scale of the functions (grid spacing near 0 is ``scale * 1e-4``).
     domain_bound
         Half-width of the domain, or ``None`` for all of R.
 

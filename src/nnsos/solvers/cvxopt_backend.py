@@ -117,6 +117,10 @@ class CVXOPTBackend(Backend):
         import cvxopt.solvers
 
         n = data.n
+        loose = self._objective_only_free(data)
+        if loose.size:  # CVXOPT would fail its rank test; the objective is unbounded along these columns
+            return SolverResult(Status.UNBOUNDED, None, self.NAME, "dual infeasible", 0.0,
+                                message=f"free variables {loose[:5].tolist()} occur only in the objective")
         g = cone_matrix(data)
         dims = {"l": int(data.n_nonneg), "q": [], "s": [int(k) for k in data.psd_sizes]}
         c = cvxopt.matrix(np.asarray(data.c, dtype=float).tolist(), (n, 1), "d")
@@ -143,6 +147,12 @@ class CVXOPTBackend(Backend):
         obj = float(data.c @ x) + data.c0 if x is not None else None
         message = "; ".join(s for s in (note, self._residual_text(sol)) if s)
         return SolverResult(status, x, self.NAME, raw, elapsed, iters, obj, message)
+
+    @staticmethod
+    def _objective_only_free(data: ConicData) -> np.ndarray:
+        """Free columns with a cost but no constraint entry (presolve pins those without a cost)."""
+        counts = np.diff(sp.csc_matrix(data.A).indptr)[: data.n_free]
+        return np.flatnonzero((counts == 0) & (np.asarray(data.c[: data.n_free]) != 0))
 
     @staticmethod
     def _refine_unknown(sol: dict, options: SolverOptions, iters: int, maxiters: int) -> Status:

@@ -129,8 +129,11 @@ class SCSBackend(Backend):
             cone["l"] = int(data.n_nonneg)
         if data.psd_sizes:
             cone["s"] = [int(s) for s in data.psd_sizes]
-        if not cone:  # only free variables and no rows: nothing constrains x
-            cone["z"] = 0
+        if not cone:  # only free variables and no rows (SCS needs m > 0): nothing constrains x
+            unbounded = bool(np.any(data.c != 0))
+            return SolverResult(Status.UNBOUNDED if unbounded else Status.OPTIMAL,
+                                None if unbounded else np.zeros(n), self.NAME, "no constraints", 0.0,
+                                objective=None if unbounded else data.c0)
         t0 = time.perf_counter()
         solver = scs.SCS({"A": a, "b": b, "c": np.asarray(data.c, dtype=float)}, cone, **self.settings(options))
         sol = solver.solve()
