@@ -38,7 +38,9 @@ class Expected:
         Name under which the problem's ``handles`` hold the scalar expression whose value is ``value``.
     exact_rows
         The certificate depends on ``add_zero`` rows (or rows outside a Gram support), which the checker
-        only accepts up to rounding error; first-order solvers (SCS) cannot meet that.
+        only accepts up to rounding error (a first-order solver might not meet that; SCS does here).
+    unbounded
+        The objective is unbounded (the program is feasible but has no optimum).
     handles
         Expressions and blocks of the program, by name, for the tests.
     """
@@ -48,6 +50,7 @@ class Expected:
     value: float | None = None
     value_of: str = "t"
     exact_rows: bool = False
+    unbounded: bool = False
     handles: dict = field(default_factory=dict)
 
 
@@ -177,6 +180,17 @@ def infeasible() -> tuple[SOSProgram, Expected]:
     return prog, Expected(False, False)
 
 
+# ------------------------------------------------------------------------------------------ (g) unbounded
+def unbounded() -> tuple[SOSProgram, Expected]:
+    """Maximise ``t`` s.t. ``(1 + t) x^2`` is SOS: feasible for every ``t >= -1``, so unbounded."""
+    prog = SOSProgram(1, ["x"])
+    t = prog.scalar("t")
+    x2 = _poly(1, {(2,): 1.0})
+    prog.add_sos(t * x2 + x2, monomials(1, 1, 1), name="scaled")
+    prog.maximize(t)
+    return prog, Expected(True, None, unbounded=True, handles={"t": t})
+
+
 # ------------------------------------------------------------------------------------------ sized problems
 def random_sos(nvars: int = 4, half_degree: int = 3, seed: int = 0) -> tuple[SOSProgram, Expected]:
     """A random positive definite Gram form on all monomials of degree <= ``half_degree`` (feasible).
@@ -202,5 +216,6 @@ LIBRARY: dict[str, Callable[[], tuple[SOSProgram, Expected]]] = {
     "nonneg_optimum": nonneg_optimum,
     "dependent_rows": dependent_rows,
     "infeasible": infeasible,
+    "unbounded": unbounded,
 }
 """Every reference problem by name (the sized :func:`random_sos` is kept out: tests call it directly)."""

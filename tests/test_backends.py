@@ -12,7 +12,7 @@ from nnsos.solvers.base import SolverOptions, Status, available_backends, backen
 from nnsos.solvers.mock_backend import (MockBackend, delegate, fixed_x, nan_x, negate_gram_diagonal, perturb,
                                         status_only)
 from nnsos.sos.conic import presolve
-from nnsos.sos.program import smat
+from nnsos.sos.program import SOSProgram, smat
 
 REAL_BACKENDS = [name for name in backend_names() if name != "mock"]
 
@@ -37,6 +37,9 @@ def test_reference_problem(solver: str, problem: str) -> None:
         assert sol.status is Status.INFEASIBLE, sol.result
         assert not report.sound
         return
+    if expected.unbounded:
+        assert sol.status is Status.UNBOUNDED and sol.x is None, sol.result
+        return
     assert sol.status.has_solution, sol.result
     if expected.value is not None:
         assert sol.scalar(expected.handles[expected.value_of]) == pytest.approx(expected.value, abs=1e-6)
@@ -60,6 +63,12 @@ def test_tiny_time_limit_never_raises(solver: str) -> None:
     assert isinstance(sol.status, Status)
     if sol.status.has_solution and sol.status is not Status.INACCURATE:
         assert check_certificate(prog, sol.x).sound
+
+
+def test_objective_only_free_variable_is_unbounded(solver: str) -> None:
+    prog = SOSProgram(1, ["x"])
+    prog.minimize(prog.scalar("t"))  # no constraint at all: SCS needs rows, CVXOPT a full-rank [G; A]
+    assert prog.solve(solver=solver).status is Status.UNBOUNDED
 
 
 def test_clarabel_time_limit() -> None:

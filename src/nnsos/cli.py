@@ -36,8 +36,14 @@ def _run(problem, method: Optional[str], solver: str, out: Optional[Path], debug
     from nnsos.problem import run_method
     from nnsos.report.writer import write_outputs
 
+    from nnsos.problem import METHODS
+    from nnsos.solvers.base import get_backend
+
     out = out or Path("results") / problem.name
     method = method or problem.method
+    if method not in METHODS:
+        raise NNSOSError(f"unknown method {method!r}; choose one of: {', '.join(METHODS)}")
+    get_backend(solver)
     console.print(f"[bold]nnsos[/bold] {problem.name}: method [cyan]{method}[/cyan], solver [cyan]{solver}[/cyan]")
     t0 = time.perf_counter()
     opts = {"time_limit": time_limit} if time_limit else None

@@ -128,7 +128,7 @@ def register(cls: type[Backend]) -> type[Backend]:
 
 
 def _load_builtin() -> None:
-    for mod in ("clarabel_backend", "scs_backend", "cvxopt_backend", "mosek_backend"):
+    for mod in ("clarabel_backend", "scs_backend", "cvxopt_backend", "mosek_backend", "mock_backend"):
         try:
             importlib.import_module(f"nnsos.solvers.{mod}")
         except ImportError:  # a backend module that is not written yet or cannot be imported

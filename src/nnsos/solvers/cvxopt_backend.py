@@ -8,7 +8,8 @@ variable cones become ``G x + s = 0`` with ``G = -I`` on the non-negative entrie
 block, ``G`` mapping our ``svec`` to ``-vec(Q)``: CVXOPT stores a PSD cone of side ``k`` as *all* ``k*k``
 entries of the symmetric matrix in column-major order, without any scaling, so an off-diagonal ``svec``
 entry ``v = sqrt(2) Q_ij`` contributes ``-v / sqrt(2)`` at both ``(i, j)`` and ``(j, i)``. Free variables
-have no cone row.
+have no cone row; CVXOPT also requires ``rank([G; A]) = n``, so a free variable that occurs only in the
+objective (presolve pins those that occur nowhere) is answered ``UNBOUNDED`` without calling CVXOPT.
 
 Limitations
 -----------

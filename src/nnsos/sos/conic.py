@@ -100,6 +100,7 @@ class PresolveMap:
     n_full: int
     dropped_rows: int
     pinned_free: int
+    dependent_check_skipped: bool = False
 
     def to_full(self, x_reduced: np.ndarray) -> np.ndarray:
         """Pinned variables are zero."""
@@ -145,7 +146,8 @@ def presolve(data: ConicData, remove_dependent: bool = True, tol: float = 1e-10,
     if np.any(~nnz_rows & (np.abs(b) > tol)):
         raise PresolveInfeasible("an identity has a monomial no decision variable can match")
     rows = np.flatnonzero(nnz_rows)
-    if remove_dependent and rows.size and rows.size * data.n <= dense_limit:
+    skipped = bool(remove_dependent and rows.size * data.n > dense_limit)
+    if remove_dependent and rows.size and not skipped:
         dense = a[rows].toarray()
         keep = _independent_rows(dense, tol)
         sol, *_ = la.lstsq(dense[keep], b[rows][keep])
@@ -162,7 +164,29 @@ def presolve(data: ConicData, remove_dependent: bool = True, tol: float = 1e-10,
     n_free = data.n_free - int(free_unused.sum())
     reduced = ConicData(data.c[kept_cols], data.c0, a[:, kept_cols].tocsr(), b[rows], n_free,
                         data.n_nonneg, list(data.psd_sizes))
-    return reduced, PresolveMap(rows, kept_cols, data.n, data.m - rows.size, int(free_unused.sum()))
+    return reduced, PresolveMap(rows, kept_cols, data.n, data.m - rows.size, int(free_unused.sum()), skipped)
+
+
+def _sdpa_positions(data: ConicData) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """For every variable: SDPA block number, 1-based row and column in the block, and entry scaling."""
+    blk, row, col, scale = [], [], [], []
+    number = 1
+    for count in (data.n_free, data.n_nonneg):
+        if count:
+            blk.append(np.full(count, number))
+            row.append(np.arange(1, count + 1))
+            col.append(np.arange(1, count + 1))
+            scale.append(np.ones(count))
+            number += 1
+    for s in data.psd_sizes:
+        r, c = svec_indices(s)
+        blk.append(np.full(r.size, number))
+        row.append(r + 1)
+        col.append(c + 1)
+        scale.append(np.where(r == c, 1.0, 1.0 / np.sqrt(2.0)))
+        number += 1
+    cat = lambda parts, dt: np.concatenate(parts).astype(dt) if parts else np.zeros(0, dt)  # noqa: E731
+    return cat(blk, int), cat(row, int), cat(col, int), cat(scale, float)
 
 
 def write_sdpa(data: ConicData, path: str) -> None:
@@ -173,46 +197,23 @@ def write_sdpa(data: ConicData, path: str) -> None:
     ``A`` arranged in the block structure of ``K`` (off-diagonal svec entries scaled by ``1/sqrt(2)``), and
     ``F_0 = -C``. A free variable is split as the difference of two diagonal LP entries.
     """
-    a = data.A.tocsc()
     blocks = []
     if data.n_free:
         blocks.append(-2 * data.n_free)
     if data.n_nonneg:
         blocks.append(-data.n_nonneg)
     blocks.extend(data.psd_sizes)
-    lines = [f"* nnsos export: {data.m} rows, {data.n} variables", str(data.m), str(len(blocks)),
-             " ".join(str(s) for s in blocks), " ".join(f"{v:.17g}" for v in data.b)]
-
-    def place(col: int) -> tuple[int, int, int, float]:
-        blk = 1
-        if col < data.n_free:
-            return blk, col + 1, col + 1, 1.0
-        blk += 1 if data.n_free else 0
-        if col < data.n_free + data.n_nonneg:
-            k = col - data.n_free + 1
-            return blk, k, k, 1.0
-        blk += 1 if data.n_nonneg else 0
-        off = col - data.n_free - data.n_nonneg
-        for s in data.psd_sizes:
-            k = s * (s + 1) // 2
-            if off < k:
-                r, cidx = svec_indices(s)
-                i, j = int(r[off]), int(cidx[off])
-                return blk, i + 1, j + 1, 1.0 if i == j else 1.0 / np.sqrt(2.0)
-            off -= k
-            blk += 1
-        raise IndexError(col)
-
-    for col in range(data.n):
-        blk, i, j, scale = place(col)
-        if data.c[col]:
-            lines.append(f"0 {blk} {i} {j} {-data.c[col] * scale:.17g}")
-            if col < data.n_free:
-                lines.append(f"0 {blk} {data.n_free + i} {data.n_free + j} {data.c[col]:.17g}")
-        for ptr in range(a.indptr[col], a.indptr[col + 1]):
-            row, val = a.indices[ptr] + 1, a.data[ptr]
-            lines.append(f"{row} {blk} {i} {j} {val * scale:.17g}")
-            if col < data.n_free:
-                lines.append(f"{row} {blk} {data.n_free + i} {data.n_free + j} {-val:.17g}")
+    blk, row, col, scale = _sdpa_positions(data)
+    lines = [f"* nnsos export: {data.m} rows, {data.n} variables, objective constant {data.c0:.17g}", str(data.m),
+             str(len(blocks)), " ".join(str(s) for s in blocks), " ".join(f"{v:.17g}" for v in data.b)]
+    a = data.A.tocoo()
+    free = np.arange(data.n) < data.n_free
+    entries = [(np.zeros(np.count_nonzero(data.c), dtype=int), np.flatnonzero(data.c), -data.c[data.c != 0])]
+    entries.append((a.row + 1, a.col, a.data))
+    for mat_idx, cols, vals in entries:
+        for k, j, val in zip(mat_idx, cols, vals):
+            lines.append(f"{k} {blk[j]} {row[j]} {col[j]} {val * scale[j]:.17g}")
+            if free[j]:
+                lines.append(f"{k} {blk[j]} {row[j] + data.n_free} {col[j] + data.n_free} {-val:.17g}")
     with open(path, "w", encoding="utf-8") as fh:
         fh.write("\n".join(lines) + "\n")

@@ -73,7 +73,8 @@ def solve_program(program: SOSProgram, solver: str = "clarabel", **options) -> S
     t2 = time.perf_counter()
     res = backend.solve(reduced, opts)
     t3 = time.perf_counter()
-    x = cmap.to_program(pmap.to_full(res.x)) if res.x is not None else None
+    x = cmap.to_program(pmap.to_full(res.x)) if res.x is not None and res.status.has_solution else None
     timing = {"assemble_s": t1 - t0, "presolve_s": t2 - t1, "solve_s": t3 - t2}
-    info = {"dropped_rows": pmap.dropped_rows, "pinned_free": pmap.pinned_free, **reduced.summary()}
+    info = {"dropped_rows": pmap.dropped_rows, "pinned_free": pmap.pinned_free,
+            "dependent_check_skipped": pmap.dependent_check_skipped, **reduced.summary()}
     return SOSSolution(program, res.status, x, res, timing, info)

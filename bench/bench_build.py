@@ -1,0 +1,204 @@
+"""Build-time benchmark: one realistic SOS program built with nnsos and with SumOfSquares.py (picos).
+
+Run as ``OMP_NUM_THREADS=1 .venv/bin/python bench/bench_build.py`` (``make bench``). The last line printed
+is ``build_ratio_vs_sumofsquares: <number>`` (SumOfSquares build time / nnsos build time).
+
+The program is the Lyapunov decrease condition of a small neural-network closed loop in the variables
+``z = (x, y)``, ``x`` in R^3 the state and ``y`` in R^3 the outputs of a ReLU layer ``y = relu(W x)``
+(lifted, so the dynamics ``x+ = A x + B y`` stay affine in ``z`` and the condition stays quartic)::
+
+    V(x)            = nu(x)^T P nu(x),  nu(x) = monomials of degree 1..2 in x (9),  P PSD
+    sigma_i(z)      = z^T S_i z,  S_i PSD (6 x 6),  on g_i(z) >= 0:  y_j >= 0,  y_j - (W x)_j >= 0
+    p_j(z)          free quadratic polynomials on h_j(z) = y_j (y_j - (W x)_j) = 0
+    V(x) - V(x+) - eps |x|^2 - sum_i sigma_i g_i - sum_j p_j h_j   SOS on monomials of degree 1..2 in z (27)
+
+nnsos time: :class:`~nnsos.sos.program.SOSProgram` construction plus ``to_conic``. SumOfSquares time: sympy
+expressions, ``add_sos_constraint`` calls (its idiomatic use: each SOS object is a polynomial with free
+coefficients constrained SOS, with Newton-polytope pruning) until the picos problem is complete; picos'
+own reformulation for the solver happens inside ``solve`` and is reported separately, not in the ratio.
+Both builds are timed after a warm-up of each library on a tiny problem, as the best of several runs
+(the sympy cache is cleared before each SumOfSquares run).
+"""
+from __future__ import annotations
+
+import os
+import statistics
+import sys
+import time
+from typing import Callable
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from nnsos.check.certificate import check_certificate  # noqa: E402
+from nnsos.poly.basis import monomials  # noqa: E402
+from nnsos.poly.polynomial import Polynomial  # noqa: E402
+from nnsos.solvers.base import available_backends, backend_names  # noqa: E402
+from nnsos.sos.program import SOSProgram  # noqa: E402
+
+NX, NY = 3, 3
+EPS = 0.01
+SOLVE_TIME_LIMIT = 60.0
+NNSOS_REPEATS = 7
+SOS_REPEATS = 2
+
+
+def problem_data(seed: int = 7) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``A`` (spectral norm 0.5), ``B`` (norm 0.25), ``W`` (norm 1): ``|x+| <= 0.75 |x|``, so a certificate exists."""
+    rng = np.random.default_rng(seed)
+    a, _ = np.linalg.qr(rng.normal(size=(NX, NX)))
+    b = rng.normal(size=(NX, NY))
+    w = rng.normal(size=(NY, NX))
+    return 0.5 * a, 0.25 * b / np.linalg.norm(b, 2), w / np.linalg.norm(w, 2)
+
+
+# ---------------------------------------------------------------------------------------------- nnsos
+def build_nnsos(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> tuple[SOSProgram, object]:
+    """Build the program with nnsos and reduce it to conic form; returns the program and the conic data."""
+    n = NX + NY
+    z = Polynomial.variables(n)
+    x, y = z[:NX], z[NX:]
+    xp = [Polynomial.linear(np.concatenate([a[i], b[i]])) for i in range(NX)]
+    wx = [Polynomial.linear(np.concatenate([w[j], np.zeros(NY)])) for j in range(NY)]
+    g = list(y) + [y[j] - wx[j] for j in range(NY)]
+    h = [y[j] * (y[j] - wx[j]) for j in range(NY)]
+
+    prog = SOSProgram(n, [f"x{i}" for i in range(NX)] + [f"y{j}" for j in range(NY)])
+    v, _ = prog.sos_poly(monomials(n, 2, 1, variables=range(NX)), "V")
+    decrease = v - v.compose(xp + list(y)) - EPS * sum(xi ** 2 for xi in x)
+    lin = monomials(n, 1, 1)
+    for i, gi in enumerate(g):
+        sigma, _ = prog.sos_poly(lin, f"sigma{i}")
+        decrease = decrease - sigma * gi
+    quad = monomials(n, 2)
+    for j, hj in enumerate(h):
+        decrease = decrease - prog.free_poly(quad, f"p{j}") * hj
+    prog.add_sos(decrease, monomials(n, 2, 1), "decrease")
+    data, _ = prog.to_conic()
+    return prog, data
+
+
+# ---------------------------------------------------------------------------------------------- SumOfSquares
+def build_sumofsquares(a: np.ndarray, b: np.ndarray, w: np.ndarray):
+    """Build the same program with SumOfSquares.py; returns the picos problem (ready to solve)."""
+    import sympy as sp
+    from SumOfSquares import SOSProblem, poly_variable
+
+    xs = list(sp.symbols(f"x0:{NX}"))
+    ys = list(sp.symbols(f"y0:{NY}"))
+    zs = xs + ys
+    prob = SOSProblem()
+    v = sum(poly_variable(f"v{d}", xs, d, hom=True) for d in (2, 3, 4))
+    prob.add_sos_constraint(v, xs, name="V", sparse=True)
+    xp = [sum(float(a[i, k]) * xs[k] for k in range(NX)) + sum(float(b[i, k]) * ys[k] for k in range(NY))
+          for i in range(NX)]
+    wx = [sum(float(w[j, k]) * xs[k] for k in range(NX)) for j in range(NY)]
+    g = list(ys) + [ys[j] - wx[j] for j in range(NY)]
+    h = [ys[j] * (ys[j] - wx[j]) for j in range(NY)]
+    decrease = v - v.subs(dict(zip(xs, xp)), simultaneous=True) - EPS * sum(xi ** 2 for xi in xs)
+    for i, gi in enumerate(g):
+        sigma = poly_variable(f"s{i}", zs, 2, hom=True)
+        prob.add_sos_constraint(sigma, zs, name=f"sigma{i}")
+        decrease -= sigma * gi
+    for j, hj in enumerate(h):
+        decrease -= poly_variable(f"p{j}", zs, 2) * hj
+    prob.add_sos_constraint(sp.expand(decrease), zs, name="decrease", sparse=True)
+    return prob
+
+
+# ---------------------------------------------------------------------------------------------- harness
+def best_time(fn: Callable[[], object], repeats: int, before: Callable[[], None] | None = None) -> tuple[float, list[float], object]:
+    """Run ``fn`` ``repeats`` times; return the best wall time, all times, and the last result."""
+    times, out = [], None
+    for _ in range(repeats):
+        if before is not None:
+            before()
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return min(times), times, out
+
+
+def picos_sizes(prob) -> dict:
+    """Block sizes and counts of a picos problem built by SumOfSquares."""
+    import picos
+
+    psd = [c.lhs.shape[0] for c in prob.constraints.values() if isinstance(c, picos.constraints.LMIConstraint)]
+    n_eq = sum(len(c) for c in prob.constraints.values() if isinstance(c, picos.constraints.AffineConstraint))
+    return {"psd_blocks": sorted(psd, reverse=True), "n_eq": n_eq,
+            "n_vars": sum(v.dim for v in prob.variables.values())}
+
+
+def main() -> int:
+    """Run the benchmark; prints a report and, last, the build ratio."""
+    a, b, w = problem_data()
+    print(f"benchmark: quartic Lyapunov decrease, {NX + NY} variables (x in R^{NX}, y = relu(W x) in R^{NY})")
+    print(f"python {sys.version.split()[0]}, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}")
+
+    # warm-up: imports and first-call caches of both libraries
+    build_nnsos(a, b, w)
+    try:
+        import sympy as sp
+        from SumOfSquares import SOSProblem
+
+        warm = SOSProblem()
+        t = sp.symbols("t")
+        warm.add_sos_constraint(t ** 2 + 1, [t])
+        sos_ok, sos_err = True, ""
+    except Exception as exc:  # noqa: BLE001 - report any failure of the optional peer
+        sos_ok, sos_err = False, f"{type(exc).__name__}: {exc}"
+
+    t_nn, nn_times, (prog, data) = best_time(lambda: build_nnsos(a, b, w), NNSOS_REPEATS)
+    s = data.summary()
+    print(f"nnsos sizes: psd_blocks={s['psd_blocks']} rows={s['n_eq']} vars={s['n_vars']}")
+    print(f"nnsos build: best {t_nn * 1e3:.2f} ms, median {statistics.median(nn_times) * 1e3:.2f} ms "
+          f"over {NNSOS_REPEATS} runs (SOSProgram construction + to_conic)")
+
+    # ------------------------------------------------------------------ nnsos solves
+    registered, available = backend_names(), available_backends()
+    for name in ("clarabel", "scs", "cvxopt"):
+        if name not in registered:
+            print(f"nnsos solve [{name}]: skipped: backend not registered")
+            continue
+        if name not in available:
+            print(f"nnsos solve [{name}]: skipped: solver not installed")
+            continue
+        opts = {"time_limit": SOLVE_TIME_LIMIT}
+        if name == "scs":
+            opts.update(tol=1e-7, max_iter=100_000)
+        t0 = time.perf_counter()
+        sol = prog.solve(name, **opts)
+        wall = time.perf_counter() - t0
+        sound = check_certificate(prog, sol.x).sound if sol.x is not None else False
+        print(f"nnsos solve [{name}]: status={sol.status.value} solver_s={sol.timing.get('solve_s', 0.0):.3f} "
+              f"wall_s={wall:.3f} iterations={sol.result.iterations} certificate_sound={sound}")
+
+    # ------------------------------------------------------------------ SumOfSquares
+    if not sos_ok:
+        print(f"SumOfSquares build: skipped: {sos_err}")
+        print("build_ratio_vs_sumofsquares: nan")
+        return 0
+    from sympy.core.cache import clear_cache
+
+    t_sos, sos_times, prob = best_time(lambda: build_sumofsquares(a, b, w), SOS_REPEATS, before=clear_cache)
+    ps = picos_sizes(prob)
+    print(f"SumOfSquares sizes: psd_blocks={ps['psd_blocks']} rows={ps['n_eq']} vars={ps['n_vars']}")
+    print(f"SumOfSquares build: best {t_sos:.3f} s over {SOS_REPEATS} runs "
+          f"({', '.join(f'{v:.3f}' for v in sos_times)} s; sympy expressions + add_sos_constraint)")
+    try:
+        t0 = time.perf_counter()
+        sol = prob.solve(solver="cvxopt", primals=None, max_iterations=200)
+        wall = time.perf_counter() - t0
+        search = float(getattr(sol, "searchTime", float("nan")))
+        print(f"SumOfSquares solve [picos/cvxopt]: status={sol.claimedStatus} solver_s={search:.3f} "
+              f"wall_s={wall:.3f} (picos reformulation and conversion: {wall - search:.3f} s)")
+    except Exception as exc:  # noqa: BLE001 - the peer's failure is a result, not a crash
+        print(f"SumOfSquares solve [picos/cvxopt]: skipped: {type(exc).__name__}: {exc}")
+
+    print(f"build_ratio_vs_sumofsquares: {t_sos / t_nn:.1f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,68 @@
+"""The command-line contract: exit codes, result.json fields, one-line errors."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from nnsos.poly.polynomial import Polynomial
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def nnsos(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "nnsos.cli", *args], capture_output=True, text=True, cwd=cwd)
+
+
+def test_example_list():
+    res = nnsos("example", "--list")
+    assert res.returncode == 0
+    assert "msd" in res.stdout and "counterexample" in res.stdout
+
+
+def test_msd_result_json(tmp_path):
+    res = nnsos("example", "msd", "--out", str(tmp_path))
+    assert res.returncode == 0, res.stderr
+    data = json.loads((tmp_path / "result.json").read_text())
+    assert data["verdict"] == "GAS"
+    for key in ("reason", "method", "solver", "solver_status"):
+        assert isinstance(data[key], str)
+    for key in ("residual_max", "gram_min_eig", "sound", "simulation_violations"):
+        assert key in data["checks"]
+    for key in ("build_s", "solve_s", "check_s", "total_s"):
+        assert data["timing"][key] >= 0
+    assert set(data["sdp"]) >= {"psd_blocks", "n_eq", "n_vars"}
+    v = Polynomial.from_dict(data["lyapunov"])
+    assert data["lyapunov"]["vars"] == ["q", "qdot"]
+    assert v(np.array([1.0, 0.0])) > 0 and abs(v(np.zeros(2))) < 1e-12
+    for fig in ("phase_portrait.png", "activations.png", "report.md"):
+        assert (tmp_path / fig).stat().st_size > 0
+
+
+def test_counterexample_exit_code_and_diagnostic(tmp_path):
+    res = nnsos("example", "counterexample", "--method", "local-sdp-only", "--out", str(tmp_path))
+    assert res.returncode == 1
+    data = json.loads((tmp_path / "result.json").read_text())
+    assert data["solver_status"] == "optimal" and data["verdict"] == "not_certified"
+    assert "alone is no certificate" in data["reason"]
+    assert "lyapunov" not in data
+    assert (tmp_path / "counterexample.png").exists()
+
+
+@pytest.mark.parametrize("args", [("example", "nope"), ("verify", "does_not_exist.yaml"),
+                                  ("example", "msd", "--method", "bogus"), ("example", "msd", "--solver", "sdpa")])
+def test_bad_input_exit_2_one_line(args, tmp_path):
+    res = nnsos(*args, "--out", str(tmp_path)) if args[0] == "example" and len(args) > 2 else nnsos(*args)
+    assert res.returncode == 2
+    assert res.stderr.strip().count("\n") == 0 and res.stderr.startswith("nnsos: ")
+    assert "Traceback" not in res.stderr
+
+
+def test_verify_problem_file(tmp_path):
+    res = nnsos("verify", str(ROOT / "problems" / "msd.yaml"), "--out", str(tmp_path))
+    assert res.returncode == 0, res.stderr
+    assert json.loads((tmp_path / "result.json").read_text())["verdict"] == "GAS"

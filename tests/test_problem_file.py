@@ -1,0 +1,105 @@
+"""Problem-file validation: every malformed entry gives an InputError naming it."""
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import pytest
+import yaml
+
+from nnsos.errors import InputError
+from nnsos.io.problem_file import load_problem, parse_polynomial, problem_from_dict
+
+ROOT = Path(__file__).resolve().parents[1]
+BASE = yaml.safe_load((ROOT / "problems" / "msd.yaml").read_text())
+
+EXPLICIT = {
+    "name": "lin", "states": ["x1", "x2"], "inputs": ["u"],
+    "plant": {"type": "explicit", "dynamics": ["x1 + 0.1*x2", "1.05*x2 + 0.1*u"], "input_saturation": [-1, 1]},
+    "controller": {"layers": [{"W": [[-1.0, -2.0]], "b": [0.0], "activation": "identity"}]},
+    "analysis": {"method": "local", "region": ["1 - x1^2 - x2^2"], "box": [[-2, 2], [-2, 2]]},
+}
+
+
+def mutate(base: dict, path: list, value) -> dict:
+    data = copy.deepcopy(base)
+    node = data
+    for key in path[:-1]:
+        node = node[key]
+    if value is DELETE:
+        del node[path[-1]]
+    else:
+        node[path[-1]] = value
+    return data
+
+
+DELETE = object()
+CASES = [
+    (["plant", "A"], [[0, 1, 2], [0, 1, 2]], r"plant\.A: expected shape \(2, 2\), got \(2, 3\)"),
+    (["controller", "layers", 0, "W"], [[1.0, 2.0, 3.0]], r"controller\.layers\[0\]\.W: expected shape"),
+    (["controller", "layers", 0, "W"], [[float("nan"), 1.0], [1.0, 1.0]], r"controller\.layers\[0\]\.W: contains NaN"),
+    (["controller", "layers", 0, "b"], [1.0], r"controller\.layers\[0\]\.b: expected shape \(2,\), got \(1,\)"),
+    (["controller", "layers", 0, "activation"], "swish", r"unknown name 'swish'"),
+    (["plant", "ts"], -1, r"plant\.ts: expected a positive number"),
+    (["plant", "type"], "continuous", r"plant\.type: expected"),
+    (["analysis", "method"], "magic", r"analysis\.method: expected one of"),
+    (["analysis", "lyapunov_degree"], 3, r"even degree"),
+    (["analysis", "box"], [[1, -1], [0, 1]], r"analysis\.box: each row"),
+    (["states"], "q", r"states: expected a non-empty list"),
+    (["bogus"], 1, r"problem: unknown entry bogus"),
+    (["plant", "colour"], "red", r"plant: unknown entry colour"),
+    (["controller", "layers", 1, "activation"], "relu", r"last layer is the affine output layer"),
+    (["name"], DELETE, r"missing required entry 'name'"),
+]
+
+
+@pytest.mark.parametrize("path,value,pattern", CASES)
+def test_malformed_entries(path, value, pattern):
+    with pytest.raises(InputError, match=pattern):
+        problem_from_dict(mutate(BASE, path, value))
+
+
+def test_explicit_plant_and_region():
+    prob = problem_from_dict(EXPLICIT)
+    assert prob.loop.n == 2 and len(prob.region) == 1 and prob.method == "local"
+
+
+@pytest.mark.parametrize("path,value,pattern", [
+    (["plant", "dynamics"], ["x1"], r"plant\.dynamics: expected a list of 2"),
+    (["plant", "dynamics", 0], "x1 + y", r"unknown variable\(s\) y"),
+    (["plant", "dynamics", 0], "sin(x1)", r"cannot parse|unknown variable"),
+    (["plant", "dynamics", 0], "__import__('os')", r"expected a polynomial expression"),
+    (["analysis", "region", 0], "1/x1", r"cannot parse"),
+])
+def test_malformed_expressions(path, value, pattern):
+    with pytest.raises(InputError, match=pattern):
+        problem_from_dict(mutate(EXPLICIT, path, value))
+
+
+def test_not_an_equilibrium():
+    from nnsos.errors import EquilibriumError
+    from nnsos.models.semialgebraic import build_loop_sets
+
+    bad = mutate(EXPLICIT, ["controller", "layers", 0, "b"], [0.5])
+    with pytest.raises(EquilibriumError, match="not an equilibrium"):
+        build_loop_sets(problem_from_dict(bad).loop)
+
+
+def test_ill_posed_implicit_network():
+    from nnsos.errors import WellPosednessError
+
+    with pytest.raises(WellPosednessError, match="well posed"):
+        problem_from_dict(mutate(BASE, ["plant", "ts"], 5.0))
+
+
+@pytest.mark.parametrize("text", ["", "[unclosed", "just a string"])
+def test_empty_or_invalid_yaml(tmp_path, text):
+    f = tmp_path / "p.yaml"
+    f.write_text(text)
+    with pytest.raises(InputError):
+        load_problem(f)
+
+
+def test_parse_polynomial_values():
+    p = parse_polynomial("2*x^2 - 3*x*y + 1", ["x", "y"], "e")
+    assert p.coefficient([2, 0]) == 2 and p.coefficient([1, 1]) == -3 and p.coefficient([0, 0]) == 1
