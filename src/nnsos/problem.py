@@ -47,6 +47,7 @@ class Problem:
     box: tuple[np.ndarray, np.ndarray] | None = None
     settings: dict = field(default_factory=dict)
     description: str = ""
+    source: dict = field(default_factory=dict)  # {"example": name} or {"file": path}: how to rebuild the loop
 
     def plot_box(self) -> tuple[np.ndarray, np.ndarray]:
         """The box for plots (default ``[-1, 1]^n``)."""

@@ -102,7 +102,8 @@ def verify_global(sets: LoopSets, opts: GlobalOptions | None = None, solver: str
                                   "P": sol.gram(prog.blocks[0]).tolist(),
                                   "P_eigenvalues": np.linalg.eigvalsh(sol.gram(prog.blocks[0])).tolist()}
     return AnalysisResult(verdict, reason, "global", solver, sol.status.value, checks, timing, prog.sizes(),
-                          lyapunov=lyap, lyapunov_vars=list(sets.loop.state_names), extra=extra)
+                          lyapunov=lyap, lyapunov_vars=list(sets.loop.state_names), extra=extra,
+                          certificates=[("decrease", prog, sol.x)] if sol.ok else [])
 
 
 def _state_polynomial(p: Polynomial, n: int) -> Polynomial:

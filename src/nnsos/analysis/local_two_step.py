@@ -165,6 +165,7 @@ def verify_local(sets: LoopSets, opts: LocalOptions, solver: str = "clarabel", s
                                                 "(paper Example 1); run --method local for the sublevel-set step")
     elif verdict == "LAS":
         gamma, sol2, rep2, n_sdp = _sublevel(sets, opts, vpoly, solver, sopts)
+        certs = [("local_sdp", prog, sol.x)] + ([("sublevel", sol2.program, sol2.x)] if sol2 is not None and sol2.ok else [])
         v0 = float(vpoly(np.zeros(sets.nz)))
         extra["sublevel"] = {"variant": opts.sublevel, "gamma": gamma, "V_at_origin": v0, "sdps": n_sdp,
                              "solver_status": sol2.status.value if sol2 else None,
@@ -181,6 +182,8 @@ def verify_local(sets: LoopSets, opts: LocalOptions, solver: str = "clarabel", s
     t3 = time.perf_counter()
     timing.update({"check_s": t3 - t2, "total_s": t3 - t0})
     result = AnalysisResult(verdict, reason, method, solver, sol.status.value, checks, timing, prog.sizes(), extra=extra)
+    if not sdp_only and sol.ok and "sublevel" in extra:
+        result.certificates = certs
     if result.certified:
         result.lyapunov = _state_polynomial(vpoly, sets.n)
         result.lyapunov_vars = list(sets.loop.state_names)

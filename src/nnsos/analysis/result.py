@@ -32,6 +32,7 @@ class AnalysisResult:
     region_vars: list[str] = field(default_factory=list)
     lifting: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
+    certificates: list = field(default_factory=list)  # (label, SOSProgram, x) behind the verdict; not serialised here
 
     @property
     def certified(self) -> bool:

@@ -31,7 +31,9 @@ def get_example(name: str) -> Problem:
     """Build a built-in example by name."""
     if name not in EXAMPLES:
         raise InputError(f"unknown example {name!r}; available: {', '.join(sorted(EXAMPLES))}")
-    return EXAMPLES[name]()
+    problem = EXAMPLES[name]()
+    problem.source = {"example": name}
+    return problem
 
 
 def describe() -> dict[str, str]:

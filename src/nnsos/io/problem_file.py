@@ -132,7 +132,9 @@ def load_problem(path: str | Path) -> Problem:
         raise InputError(f"{path.name}: not valid YAML ({str(exc).splitlines()[0]})") from None
     if data is None:
         raise InputError(f"{path.name}: the file is empty")
-    return problem_from_dict(data, path.parent)
+    problem = problem_from_dict(data, path.parent)
+    problem.source = {"file": str(path.resolve())}
+    return problem
 
 
 def problem_from_dict(data: Any, base: Path = Path(".")) -> Problem:

@@ -32,7 +32,7 @@ def _jsonable(obj):
 def write_json(result: AnalysisResult, problem: Problem, path: Path) -> dict:
     """Write ``result.json`` and return the dictionary written."""
     data = {"problem": problem.name, "description": problem.description, "states": list(problem.loop.state_names),
-            **result.to_dict()}
+            "source": problem.source, **result.to_dict()}
     data = _jsonable(data)
     path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
     return data
