@@ -157,22 +157,28 @@ def main() -> int:
 
     # ------------------------------------------------------------------ nnsos solves
     registered, available = backend_names(), available_backends()
-    for name in ("clarabel", "scs", "cvxopt"):
+    runs: list[tuple[str, dict, str]] = [("clarabel", {}, ""), ("scs", {}, ""), ("cvxopt", {}, "")]
+    while runs:
+        name, extra, label = runs.pop(0)
+        tag = name + label
         if name not in registered:
-            print(f"nnsos solve [{name}]: skipped: backend not registered")
+            print(f"nnsos solve [{tag}]: skipped: backend not registered")
             continue
         if name not in available:
-            print(f"nnsos solve [{name}]: skipped: solver not installed")
+            print(f"nnsos solve [{tag}]: skipped: solver not installed")
             continue
-        opts = {"time_limit": SOLVE_TIME_LIMIT}
-        if name == "scs":
-            opts.update(tol=1e-7, max_iter=100_000)
         t0 = time.perf_counter()
-        sol = prog.solve(name, **opts)
+        sol = prog.solve(name, time_limit=SOLVE_TIME_LIMIT, extra=extra)
         wall = time.perf_counter() - t0
-        sound = check_certificate(prog, sol.x).sound if sol.x is not None else False
-        print(f"nnsos solve [{name}]: status={sol.status.value} solver_s={sol.timing.get('solve_s', 0.0):.3f} "
-              f"wall_s={wall:.3f} iterations={sol.result.iterations} certificate_sound={sound}")
+        report = check_certificate(prog, sol.x) if sol.x is not None else None
+        sound = bool(report and report.sound)
+        why = "" if sound or report is None else f" ({report.reason[:90]})"
+        print(f"nnsos solve [{tag}]: status={sol.status.value} solver_s={sol.timing.get('solve_s', 0.0):.3f} "
+              f"wall_s={wall:.3f} iterations={sol.result.iterations} certificate_sound={sound}{why}")
+        if name == "cvxopt" and not extra and not sound:
+            # CVXOPT's default KKT solver needs rank([G; A]) = n; the products h_j h_k make the free
+            # multiplier columns dependent (rank 81 of 84 here). The LDL KKT solver copes.
+            runs.append(("cvxopt", {"kktsolver": "ldl"}, ", kktsolver=ldl"))
 
     # ------------------------------------------------------------------ SumOfSquares
     if not sos_ok:

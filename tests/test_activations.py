@@ -86,7 +86,8 @@ def test_exact_graph_rejects_other_outputs(act, v, up, size):
     y_bad = y + (1 if up else -1) * size * (1 + abs(y))
     g = _graph(act, affine=False)
     pt = np.array([[v, 0.0, y_bad]])
-    violated = _violations(g.ineq, pt, "ineq")[0] < -1e-6 or _violations(g.eq, pt, "eq")[0] > 1e-6
+    # at a kink (e.g. v = hi for saturation) the violation is only quadratic in the perturbation
+    violated = _violations(g.ineq, pt, "ineq")[0] < -1e-8 or _violations(g.eq, pt, "eq")[0] > 1e-8
     assert violated, (v, y, y_bad)
 
 
@@ -98,7 +99,7 @@ def test_enclosure_contains_true_function_and_is_tight(act):
     far = np.concatenate([rng.uniform(-1e3, 1e3, 2000), [1e3, -1e3, 1e6, -1e6]]) if bound is None else grid[:0]
     v = np.concatenate([grid, far])
     delta = act.aux_values(v)[:, 0]
-    np.testing.assert_allclose(act.approx(v) + delta, act.forward(v), rtol=0, atol=1e-12 * (1 + np.abs(v)))
+    assert np.all(np.abs(act.approx(v) + delta - act.forward(v)) <= 1e-12 * (1 + np.abs(v)))
     assert np.all(delta ** 2 <= act.Delta)
     assert np.isclose(act.Delta, act.sup_error ** 2)
     # the bound is rigorous but not loose: within 1e-5 relative of the sampled maximum
@@ -135,7 +136,8 @@ def test_default_constants_are_minimax():
 @pytest.mark.parametrize("act", ALL, ids=_ids(ALL))
 def test_registry_round_trip_and_derivative(act):
     assert act.name in ACTIVATIONS
-    assert make_activation(activation_spec(act)) == act
+    again = make_activation(activation_spec(act))
+    assert type(again) is type(act) and again.params() == act.params()
     v = np.linspace(-6, 6, 1201) + 1e-3  # avoid the kinks of the piecewise-linear ones
     h = 1e-6
     fd = (act.forward(v + h) - act.forward(v - h)) / (2 * h)

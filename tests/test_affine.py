@@ -41,7 +41,7 @@ def assert_paths_agree(prog: SOSProgram, expr: AffinePoly, x: np.ndarray) -> Non
     """Matrix path and tree path give the same polynomial, up to rounding of the larger of the two sums."""
     matrix = expr.value(x)
     tree = expr.expr.evaluate(x, gram_provider(prog, x))
-    absval = expr.expr.evaluate(np.abs(x), lambda k: np.abs(gram_provider(prog, x)(k)), absolute=True)
+    absval = expr.expr.evaluate(x, gram_provider(prog, x), mode="abs")
     diff = matrix - tree
     tol = 1e-12 * (1.0 + absval.max_abs_coef())
     assert diff.max_abs_coef() <= tol, (matrix, tree)
@@ -137,8 +137,6 @@ def test_structural_zeros_dropped() -> None:
     assert (k - 3.0).exps.shape[0] == 0
 
 
-@pytest.mark.xfail(strict=True, reason="AffinePoly.__mul__ by the scalar 0 keeps explicit-zero rows; "
-                   "fix: run _combine on the scaled matrices (reported to the lead)")
 def test_scalar_zero_product_drops_rows() -> None:
     """``expr * 0`` is the zero polynomial: it must not keep rows with explicit zeros (invariant)."""
     prog, (free, *_rest) = make_leaves(2)

@@ -102,6 +102,54 @@ def example(name: Optional[str] = typer.Argument(None, help="example name (see -
         _fail(exc, debug)
 
 
+@app.command()
+def check(result_file: Path = typer.Argument(..., help="result.json written by verify/example"),
+          out: Optional[Path] = typer.Option(None, help="write the re-check report to this JSON file"),
+          samples: int = typer.Option(20_000, help="re-simulation and falsification samples"),
+          starts: int = typer.Option(20, help="local minimisations of the decrease margin"),
+          seed: int = typer.Option(20_251_212, help="random seed of the re-check"),
+          debug: bool = typer.Option(False, help="show tracebacks")) -> None:
+    """Re-check a saved certificate from scratch (separate code path), re-simulate and try to falsify it."""
+    try:
+        import json
+
+        from nnsos.check.recheck import recheck, to_jsonable
+
+        if not result_file.is_file():
+            raise NNSOSError(f"result file {str(result_file)!r} not found")
+        try:
+            data = json.loads(result_file.read_text(encoding="utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise NNSOSError(f"{result_file.name}: not valid JSON ({str(exc).splitlines()[0]})") from None
+        if samples < 1 or starts < 0:
+            raise NNSOSError(f"--samples must be positive and --starts non-negative, got {samples}, {starts}")
+        console.print(f"[bold]nnsos check[/bold] {result_file}: problem {data.get('problem') if isinstance(data, dict) else None}")
+        t0 = time.perf_counter()
+        rep = recheck(data, samples=samples, seed=seed, starts=starts)
+        for ident in rep["identities"]:
+            console.print(f"  identity {ident['certificate']}.{ident['name']} ({ident['kind']}): sound {ident['sound']}  "
+                          f"residual_max {ident['residual_max']}  gram_min_eig {ident['gram_min_eig']}  "
+                          f"margin_needed {ident['margin_needed']}" + (f"  [{ident['reason']}]" if ident["reason"] else ""))
+        if rep["simulation"] is not None:
+            sim, fal = rep["simulation"], rep["falsification"]
+            console.print(f"  simulation {sim['n_samples']} samples x {sim['steps']} steps: violations {sim['violations']}")
+            console.print(f"  falsification {fal['samples']} samples + {fal['starts']} local searches: violations "
+                          f"{fal['violations']}, worst margin {fal['worst_margin']:.3g}")
+        ok = rep["verdict"] == "confirmed"
+        colour = "green" if ok else "red"
+        console.print(f"check [bold {colour}]{rep['verdict']}[/bold {colour}]: {rep['reason']} "
+                      f"({time.perf_counter() - t0:.2f}s)")
+        if out is not None:
+            out.parent.mkdir(parents=True, exist_ok=True)
+            out.write_text(json.dumps(to_jsonable(rep), indent=2) + "\n", encoding="utf-8")
+            console.print(f"  wrote {out}")
+        raise typer.Exit(0 if ok else 1)
+    except typer.Exit:
+        raise
+    except Exception as exc:  # noqa: BLE001
+        _fail(exc, debug)
+
+
 def main() -> None:
     """Console-script entry point."""
     app()

@@ -17,7 +17,7 @@ from nnsos.models.loop import NeuralLoop
 from nnsos.models.semialgebraic import build_loop_sets
 from nnsos.poly.polynomial import Polynomial
 
-METHODS = ("global", "local", "local-sdp-only")
+METHODS = ("global", "local", "local-sdp-only", "reduced")
 
 
 @dataclass
@@ -63,11 +63,12 @@ def run_method(problem: Problem, method: str | None = None, solver: str = "clara
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; choose one of: {', '.join(METHODS)}")
     sets = build_loop_sets(problem.loop)
-    overrides = dict(problem.settings.get("local" if method.startswith("local") else method, {}))
+    overrides = dict(problem.settings.get("global" if method == "global" else "local", {}))
     if method == "global":
         opts = GlobalOptions(**overrides)
         return verify_global(sets, opts, solver, solver_options)
     if not problem.region:
         raise InputError(f"method {method!r} needs a region Q (problem entry 'analysis.region')")
     opts = LocalOptions(q=list(problem.region), box=problem.box, **overrides)
-    return verify_local(sets, opts, solver, solver_options, sdp_only=(method == "local-sdp-only"))
+    return verify_local(sets, opts, solver, solver_options, sdp_only=(method == "local-sdp-only"),
+                        reduced=(method == "reduced"))

@@ -20,14 +20,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from nnsos.analysis.global_stability import _state_polynomial
 from nnsos.analysis.multipliers import accumulate, free_times, identity_degree, sos_times
 from nnsos.analysis.result import AnalysisResult, decide
 from nnsos.check.certificate import CertificateReport, check_certificate
 from nnsos.check.simulation import check_trajectories, sample_region
-from nnsos.models.semialgebraic import LoopSets
+from nnsos.analysis.reduced import reduced_lyapunov
+from nnsos.models.semialgebraic import LoopSets, SuccessorSets, with_successor
 from nnsos.poly.affine import AffinePoly
-from nnsos.poly.basis import monomials
+from nnsos.poly.basis import monomials, newton_prune
 from nnsos.poly.polynomial import Polynomial
 from nnsos.sos.program import SOSProgram
 from nnsos.sos.solution import SOSSolution
@@ -59,6 +59,7 @@ class LocalOptions:
     samples: int = 10_000
     steps: int = 30
     bisection_steps: int = 30
+    max_factors: int = 2
     seed: int = 0
 
 
@@ -70,20 +71,46 @@ def _ineq_terms(prog: SOSProgram, g: list[Polynomial], target: int, prefix: str)
     return [sos_times(prog, gi, target, no_constant=False, name=f"{prefix}{i}") for i, gi in enumerate(g)]
 
 
-def build_local_sdp(sets: LoopSets, opts: LocalOptions) -> tuple[SOSProgram, AffinePoly]:
-    """Step 1: local decrease SDP over ``Q``; returns the program and ``V``."""
-    prog = SOSProgram(sets.nz, list(sets.names))
-    v, _ = prog.sos_poly(monomials(sets.nz, opts.lyapunov_degree // 2, 0, range(sets.n)), "V")
-    zv = Polynomial.variables(sets.nz)
-    v_next = v.compose(list(sets.xplus) + zv[sets.n:])
-    xsq = sum((zv[i] * zv[i] for i in range(sets.n)), Polynomial.zero(sets.nz))
+def remainder_basis(identity: AffinePoly, nvars: int, target: int, low: int) -> np.ndarray:
+    """Monomials of degree ``low..target/2`` pruned to half the identity's Newton polytope."""
+    return newton_prune(monomials(nvars, target // 2, low), identity.exps)
+
+
+def _lyapunov(prog: SOSProgram, sets: LoopSets, opts: LocalOptions, succ: SuccessorSets | None
+              ) -> tuple[AffinePoly, AffinePoly]:
+    """``V`` and ``V(zeta+)`` in the program's space: unrestricted ``sigma^V(x)`` or the reduced form."""
+    nv = prog.nvars
+    xv = Polynomial.variables(nv)
+    if succ is None:
+        v, _ = prog.sos_poly(monomials(nv, opts.lyapunov_degree // 2, 0, range(sets.n)), "V")
+        return v, v.compose(list(sets.xplus) + xv[sets.n:])
+    v, _ = reduced_lyapunov(prog, succ.g, succ.h, sets.I0(), sets.n, sets.nz, opts.lyapunov_degree, opts.max_factors)
+    return v, v.compose(list(succ.next_subs) + xv[sets.nz:])
+
+
+def build_local_sdp(sets: LoopSets, opts: LocalOptions, reduced: bool = False) -> tuple[SOSProgram, AffinePoly]:
+    """Step 1: local decrease SDP over ``Q`` (``eq:LocalLyapunovDecreaseCond``); returns the program and ``V``.
+
+    With ``reduced`` the Lyapunov function follows ``eq:ReducedLyapunovParam`` and depends on the lifting
+    variables, so the identity lives on ``xi = [x, dlambda, dlambda+]`` with ``g(zeta+)``, ``h(zeta+)``.
+    """
+    succ = with_successor(sets) if reduced else None
+    names = succ.names if succ else list(sets.names)
+    nv = len(names)
+    prog = SOSProgram(nv, names)
+    v, v_next = _lyapunov(prog, sets, opts, succ)
+    xv = Polynomial.variables(nv)
+    xsq = sum((xv[i] * xv[i] for i in range(sets.n)), Polynomial.zero(nv))
     lhs = v - v_next - xsq
     target = max(identity_degree(lhs), opts.multiplier_degree)
-    qs = [_embed_state(q, sets.nz) for q in opts.q]
-    terms = [sos_times(prog, gi, target, name=f"sigma_g{i}") for i, gi in enumerate(sets.g)]
+    g = (succ.g + succ.g_plus) if succ else list(sets.g)
+    h = (succ.h + succ.h_plus) if succ else list(sets.h)
+    qs = [q.embed(nv, list(range(q.nvars))) for q in opts.q]
+    terms = [sos_times(prog, gi, target, name=f"sigma_g{i}") for i, gi in enumerate(g)]
     terms += [sos_times(prog, qi, target, name=f"sigma_q{i}") for i, qi in enumerate(qs)]
-    terms += [free_times(prog, hk, target, min_degree=2, name=f"p_h{k}") for k, hk in enumerate(sets.h)]
-    prog.add_sos(lhs - accumulate(terms, prog), monomials(sets.nz, target // 2, 1), "decrease")
+    terms += [free_times(prog, hk, target, min_degree=2, name=f"p_h{k}") for k, hk in enumerate(h)]
+    identity = lhs - accumulate(terms, prog)
+    prog.add_sos(identity, remainder_basis(identity, nv, target, 1), "decrease")
     return prog, v
 
 
@@ -140,12 +167,16 @@ def _sublevel(sets: LoopSets, opts: LocalOptions, vpoly: Polynomial, solver: str
 
 
 def verify_local(sets: LoopSets, opts: LocalOptions, solver: str = "clarabel", solver_options: dict | None = None,
-                 sdp_only: bool = False) -> AnalysisResult:
-    """Run the two-step analysis (or only step 1 with ``sdp_only``) and decide."""
+                 sdp_only: bool = False, reduced: bool = False) -> AnalysisResult:
+    """Run the two-step analysis (or only step 1 with ``sdp_only``) and decide.
+
+    ``reduced`` uses the explicit candidate Lyapunov functions of ``eq:ReducedLyapunovParam`` (method
+    ``reduced``); the sublevel-set step and the ``V(zeta(0)) < gamma`` check are the same.
+    """
     sopts = solver_options or {}
-    method = "local-sdp-only" if sdp_only else "local"
+    method = "local-sdp-only" if sdp_only else ("reduced" if reduced else "local")
     t0 = time.perf_counter()
-    prog, v = build_local_sdp(sets, opts)
+    prog, v = build_local_sdp(sets, opts, reduced)
     t1 = time.perf_counter()
     sol = prog.solve(solver, **sopts)
     t2 = time.perf_counter()
@@ -156,7 +187,7 @@ def verify_local(sets: LoopSets, opts: LocalOptions, solver: str = "clarabel", s
     timing = {"build_s": t1 - t0, "solve_s": t2 - t1}
     extra: dict = {}
     verdict, reason = decide(sol, rep, 0, "LAS")
-    vpoly = sol.value(v) if sol.ok else None
+    vpoly = _restrict(sol.value(v), sets.nz) if sol.ok else None
     gamma = None
     if sdp_only:
         if verdict == "LAS":
@@ -185,14 +216,22 @@ def verify_local(sets: LoopSets, opts: LocalOptions, solver: str = "clarabel", s
     if not sdp_only and sol.ok and "sublevel" in extra:
         result.certificates = certs
     if result.certified:
-        result.lyapunov = _state_polynomial(vpoly, sets.n)
-        result.lyapunov_vars = list(sets.loop.state_names)
+        result.lyapunov, result.lyapunov_vars = sets.unshift(vpoly)
         result.region, result.region_level, result.region_vars = result.lyapunov, gamma, result.lyapunov_vars
+        if len(result.lyapunov_vars) > sets.n:
+            result.lifting = sets.lifting_table()
     return result
 
 
+def _restrict(p: Polynomial, nvars: int) -> Polynomial:
+    """Drop trailing variables that do not occur."""
+    if p.nterms and np.any(p.exps[:, nvars:]):
+        raise ValueError("polynomial uses successor variables")
+    return Polynomial(p.exps[:, :nvars].copy(), p.coefs.copy(), check=False) if p.nterms else Polynomial.zero(nvars)
+
+
 def _simulate(sets: LoopSets, opts: LocalOptions, vpoly: Polynomial, gamma: float):
-    vx = _state_polynomial(vpoly, sets.n)
+    vx = lambda x: vpoly(sets.lift(x))  # noqa: E731 - V(zeta(x)) through the forward pass
     if opts.box is None:
         return "not_certified", "no sampling box given for the simulation check (problem 'box')", None
     lo, hi = (np.asarray(b, dtype=float) for b in opts.box)
@@ -200,7 +239,7 @@ def _simulate(sets: LoopSets, opts: LocalOptions, vpoly: Polynomial, gamma: floa
     x0 = sample_region(inside, lo, hi, opts.samples, seed=opts.seed)
     if x0.shape[0] == 0:
         return "not_certified", "no sample of the certified region found inside the box", None
-    sim = check_trajectories(sets.loop, lambda x: vx(x), x0, opts.steps, inside)
+    sim = check_trajectories(sets.loop, vx, x0, opts.steps, inside)
     verdict, reason = ("LAS", "certificates proven (decrease on Q, sublevel set inside Q, V(0) < gamma) and "
                               "simulation clean") if sim.violations == 0 else (
         "not_certified", f"simulation found {sim.violations} violations in the certified region")

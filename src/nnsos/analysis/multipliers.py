@@ -33,10 +33,12 @@ def sos_times(prog: SOSProgram, g: Polynomial, target_degree: int, variables: Se
               no_constant: bool = True, name: str = "sigma") -> AffinePoly | None:
     """``sigma * g`` with ``sigma`` SOS on monomials of degree ``[1 or 0, (D - deg g) // 2]``.
 
-    Returns ``None`` when no monomial fits the degree budget.
+    With ``no_constant`` the constant monomial is dropped only when ``g`` is non-zero at the origin (a
+    constant multiplier would put a constant into an identity that is tight there). Returns ``None`` when no
+    monomial fits the degree budget.
     """
     top = (target_degree - g.degree) // 2
-    low = 1 if no_constant else 0
+    low = 1 if no_constant and g.coefficient([0] * g.nvars) != 0 else 0
     if top < low:
         return None
     basis = monomials(prog.nvars, top, low, variables)

@@ -9,10 +9,11 @@ from the sparse matrices the solver saw) and decides whether the numbers *prove*
    ``Q + t I`` with ``t = delta - lambda_min``, which is provably PSD; the lift changes the identities and so
    enters their residuals below. Non-negative scalars are likewise raised to 0. Each lift is reported.
 2. **Residual.** For an SOS identity ``p(x) = nu^T Q nu`` the residual ``r = p - nu^T Q nu`` is computed
-   together with the sum of absolute contributions per monomial, which bounds the rounding error of the
-   computation (``gamma_K * |contributions|``).
-3. **Confinement and margin.** Residual on monomials outside ``{nu_i nu_j}`` must be zero up to that
-   rounding bound. Inside, ``r = nu^T R nu`` for a matrix ``R`` built by placing each coefficient on one
+   together with, per monomial, the sum of the magnitudes of all contributions and their number ``K``,
+   which bound the rounding error of the computation by ``gamma_{K + 64} * |contributions|``.
+3. **Confinement and margin.** Residual on monomials outside ``{nu_i nu_j}`` cannot be covered by a PSD
+   margin: it must vanish up to that rounding bound (a residual of rounding size there is accepted as
+   rounding: the one tolerance of the check, stated here on purpose). Inside, ``r = nu^T R nu`` for a matrix ``R`` built by placing each coefficient on one
    pair ``(i, j)``; the identity is *sound* when ``lambda_min(Q) - eig_err(Q) > ||R||_F >= ||R||_2``, since
    then ``p = nu^T (Q + R) nu`` with ``Q + R`` PSD.
 4. Zero identities must vanish up to rounding; scalar inequalities must hold with the rounding bound.
@@ -28,11 +29,17 @@ from nnsos.poly.polynomial import Polynomial
 from nnsos.sos.program import SOSProgram, smat
 
 EPS = float(np.finfo(float).eps)
-ROUNDING_K = 10_000  # generous bound on the length of any accumulation in an identity
+DEPTH = 64  # allowance for the multiplications along one product chain (degree, compositions)
 
 
-def _gamma(k: int) -> float:
+def _gamma(k: np.ndarray | float) -> np.ndarray | float:
+    k = np.asarray(k, dtype=float) + DEPTH
     return k * EPS / (1 - k * EPS)
+
+
+def _bound(abs_poly: Polynomial, count_poly: Polynomial, exps: np.ndarray) -> np.ndarray:
+    """Rounding-error bound ``gamma_{K + DEPTH} * |contributions|`` on the rows ``exps``."""
+    return _gamma(_coefs_on(count_poly, exps)) * _coefs_on(abs_poly, exps)
 
 
 @dataclass
@@ -128,26 +135,27 @@ def check_certificate(program: SOSProgram, x: np.ndarray | None) -> CertificateR
         return CertificateReport(False, float("inf"), None, reason="no finite solution to check")
     xl, grams, lifts, mult_min = _lifted_values(program, np.asarray(x, dtype=float))
     provider = grams.__getitem__
-    abs_provider = lambda k: np.abs(grams[k])  # noqa: E731
     checks: list[IdentityCheck] = []
     for con in program.constraints:
         value = con.expr.expr.evaluate(xl, provider)
-        absval = con.expr.expr.evaluate(np.abs(xl), abs_provider, absolute=True)
+        absval = con.expr.expr.evaluate(xl, provider, mode="abs")
+        count = con.expr.expr.evaluate(xl, provider, mode="count")
         if con.kind == "sos":
             blk = con.block
             q = grams[blk.id]
-            gram_poly = _gram_poly(blk.basis, q)
-            resid = value - gram_poly
+            resid = value - _gram_poly(blk.basis, q)
             total = absval + _gram_poly(blk.basis, np.abs(q))
-            checks.append(_check_sos(con.name, blk.basis, q, resid, total))
+            counts = count + _gram_poly(blk.basis, (q != 0).astype(float))
+            checks.append(_check_sos(con.name, blk.basis, q, resid, total, counts))
         elif con.kind == "nonneg":
-            v = value.coefficient([0] * program.nvars)
-            bound = _gamma(ROUNDING_K) * absval.coefficient([0] * program.nvars)
+            zero = np.zeros((1, program.nvars), dtype=np.int64)
+            v = value.coefficient(zero[0])
+            bound = float(_bound(absval, count, zero)[0])
             ok = v >= bound
             checks.append(IdentityCheck(con.name, "nonneg", ok, 0.0, bound,
                                         reason="" if ok else f"scalar inequality violated: value {v:.3g}"))
         else:
-            bound = _gamma(ROUNDING_K) * absval.max_abs_coef()
+            bound = float(_bound(absval, count, value.exps).max(initial=0.0)) if value.nterms else 0.0
             rmax = value.max_abs_coef()
             ok = rmax <= bound
             checks.append(IdentityCheck(con.name, "zero", ok, rmax, bound,
@@ -164,9 +172,10 @@ def _gram_poly(basis: np.ndarray, q: np.ndarray) -> Polynomial:
     return Polynomial.from_terms((basis[:, None, :] + basis[None, :, :]).reshape(s * s, n), q.ravel(), nvars=n)
 
 
-def _check_sos(name: str, basis: np.ndarray, q: np.ndarray, resid: Polynomial, total: Polynomial) -> IdentityCheck:
+def _check_sos(name: str, basis: np.ndarray, q: np.ndarray, resid: Polynomial, total: Polynomial,
+               counts: Polynomial) -> IdentityCheck:
     """Confinement and PSD-margin test for one SOS identity."""
-    bound_all = _gamma(ROUNDING_K) * total.coefs
+    bound_all = _bound(total, counts, total.exps)
     support = gram_support(basis)
     # every monomial that received any contribution may carry rounding error
     inside_total = contains_rows(support, total.exps)

@@ -114,7 +114,10 @@ class _SigmoidalApprox(Activation):
     def approx(self, v: np.ndarray) -> np.ndarray:
         """The semialgebraic function ``alpha + beta lambda_tanh(gamma v)``."""
         cu = self.c * self.gamma * np.asarray(v, dtype=float)
-        return self.alpha + self.beta * cu / np.sqrt(1 + cu * cu)
+        r = np.sqrt(1 + cu * cu)
+        if self.alpha == self.beta:  # logistic type: 1 + lambda = 1 / (r (r - cu)) is cancellation-free for cu < 0
+            return self.beta * np.where(cu < 0, 1 / (r * (r - cu)), 1 + cu / r)
+        return self.alpha + self.beta * cu / r
 
     def approx_derivative(self, v: np.ndarray) -> np.ndarray:
         """Derivative of :meth:`approx`."""
@@ -249,8 +252,8 @@ class _SigmoidalEnclosure(_Enclosure, _SigmoidalApprox):
     def _g_prime(self, u: np.ndarray) -> np.ndarray:
         raise NotImplementedError
 
-    def _g_gap(self, u: float) -> float:
-        """``1 - g(u)`` for ``u > 0``, evaluated stably."""
+    def _g_gap(self, u: np.ndarray) -> np.ndarray:
+        """``1 - g(u)`` for ``u >= 0``, evaluated stably."""
         raise NotImplementedError
 
     def forward(self, v):
@@ -259,10 +262,17 @@ class _SigmoidalEnclosure(_Enclosure, _SigmoidalApprox):
     def derivative(self, v):
         return self.beta * self.gamma * self._g_prime(self.gamma * np.asarray(v, dtype=float))
 
+    def _lambda_gap(self, u: np.ndarray) -> np.ndarray:
+        """``1 - lambda_tanh(u)`` for ``u >= 0``: ``1 / (r (r + c u))`` with ``r = sqrt(1 + (c u)^2)``."""
+        r = np.sqrt(1 + (self.c * u) ** 2)
+        return 1.0 / (r * (r + self.c * u))
+
     def error(self, v):
+        # for |u| >= 1 use g(u) - lambda(u) = sign(u) (gap_lambda(|u|) - gap_g(|u|)), accurate in the tiny tails
         u = self.gamma * np.asarray(v, dtype=float)
-        cu = self.c * u
-        return self.beta * (self._g(u) - cu / np.sqrt(1 + cu * cu))
+        a, cu = np.abs(u), self.c * u
+        near = self._g(u) - cu / np.sqrt(1 + cu * cu)
+        return self.beta * np.where(a < 1, near, np.sign(u) * (self._lambda_gap(a) - self._g_gap(a)))
 
     @property
     def slope_range(self) -> tuple[float, float]:
@@ -273,9 +283,8 @@ class _SigmoidalEnclosure(_Enclosure, _SigmoidalApprox):
         return 1.0 / (self.gamma * max(1.0, self.c))
 
     def tail(self, x):
-        u = self.gamma * x
-        r = np.sqrt(1 + (self.c * u) ** 2)
-        return self.beta * max(self._g_gap(u), 1.0 / (r * (r + self.c * u)))
+        u = np.float64(self.gamma * x)
+        return float(self.beta * max(self._g_gap(u), self._lambda_gap(u)))
 
     def _derivatives(self, v):
         return self.derivative(v), self.approx_derivative(v)
@@ -357,7 +366,7 @@ class ArctanEnclosure(_SigmoidalEnclosure):
         return 1.0 / (self.beta * (1 + np.asarray(u, dtype=float) ** 2))
 
     def _g_gap(self, u):
-        return float(np.arctan(1.0 / u)) / self.beta
+        return np.arctan2(1.0, u) / self.beta
 
     def params(self):
         return {"c_arctan": self.c_arctan, "domain_bound": self.domain_bound}

@@ -25,6 +25,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from nnsos.errors import DimensionError, InputError, NNSOSError, WellPosednessError, expect_shape
+from nnsos.models import enclosures  # noqa: F401  (registers "tanh", "softplus", "sigmoid", "arctan", ...)
 from nnsos.models.activations import (Activation, Identity, LeakyReLU, ReLU, Saturation, SoftplusApprox,
                                       TanhApprox, make_activation)
 
@@ -36,9 +37,9 @@ class SolveError(NNSOSError, RuntimeError):
 
 
 def as_array(name: str, value: object, ndim: int) -> np.ndarray:
-    """``value`` as a finite float array with ``ndim`` dimensions; errors name the entry."""
+    """``value`` copied into a finite float array with ``ndim`` dimensions; errors name the entry."""
     try:
-        a = np.asarray(value, dtype=float)
+        a = np.array(value, dtype=float)
     except (TypeError, ValueError):
         raise InputError(f"{name}: expected an array of numbers, got {type(value).__name__}") from None
     if a.ndim != ndim:
@@ -74,7 +75,7 @@ class ActivationBank:
         self.activations = tuple(activations)
         groups: dict[tuple, list[int]] = {}
         for i, act in enumerate(self.activations):
-            groups.setdefault((type(act), json.dumps(act.params(), sort_keys=True)), []).append(i)
+            groups.setdefault((type(act), json.dumps(act.params(), sort_keys=True, default=str)), []).append(i)
         self._groups = [(self.activations[idx[0]], np.asarray(idx)) for idx in groups.values()]
         self.aux_offsets = np.cumsum([0] + [a.n_aux for a in self.activations])
 
@@ -103,27 +104,31 @@ class ActivationBank:
         return out
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Layer:
-    """Affine map ``W z + b`` followed by one activation per neuron."""
+    """Affine map ``W z + b`` followed by one activation per neuron; build validated ones with :meth:`build`."""
 
     W: np.ndarray
     b: np.ndarray
     activations: tuple[Activation, ...]
 
     @classmethod
-    def build(cls, name: str, W: object, b: object = None, activation: ActivationSpec | Sequence = "identity") -> "Layer":
+    def build(cls, name: str, W: object, b: object = None,
+              activation: ActivationSpec | Sequence[ActivationSpec] = "identity") -> "Layer":
         """Validated layer; ``activation`` is one specification for the layer or a list with one per neuron."""
         W = as_array(f"{name}.W", W, 2)
         b = np.zeros(W.shape[0]) if b is None else as_array(f"{name}.b", b, 1)
         expect_shape(f"{name}.b", b.shape, (W.shape[0],))
-        if isinstance(activation, (list, tuple)):
-            if len(activation) != W.shape[0]:
-                raise DimensionError(f"{name}.activation: expected {W.shape[0]} activations (one per neuron), "
-                                     f"got {len(activation)}")
-            acts = tuple(make_activation(a) for a in activation)
-        else:
-            acts = (make_activation(activation),) * W.shape[0]
+        if isinstance(activation, (list, tuple)) and len(activation) != W.shape[0]:
+            raise DimensionError(f"{name}.activation: expected {W.shape[0]} activations (one per neuron), "
+                                 f"got {len(activation)}")
+        try:
+            acts = (tuple(make_activation(a) for a in activation) if isinstance(activation, (list, tuple))
+                    else (make_activation(activation),) * W.shape[0])
+        except InputError as exc:
+            raise InputError(f"{name}.{exc}") from None
+        W.setflags(write=False)
+        b.setflags(write=False)
         return cls(W, b, acts)
 
     def spec(self) -> dict | list[dict]:
@@ -259,7 +264,8 @@ class FeedForward:
             if not isinstance(entry, dict) or "W" not in entry or set(entry) - {"W", "b", "activation"}:
                 raise InputError(f"layers[{i}]: expected keys W, b (optional), activation (optional), got "
                                  f"{sorted(entry) if isinstance(entry, dict) else entry!r}")
-            layers.append(Layer.build(f"layers[{i}]", entry["W"], entry.get("b"), entry.get("activation", "identity")))
+            act = entry.get("activation", "identity")
+            layers.append(Layer.build(f"layers[{i}]", entry["W"], entry.get("b"), act))
         return cls(_with_output(layers))
 
     def to_dict(self) -> dict:
@@ -274,14 +280,18 @@ class FeedForward:
         with one entry per layer, each a :meth:`from_dict` activation entry. Without it, ``activation`` is used
         for every hidden layer and the output layer is affine. Read with ``allow_pickle=False``.
         """
-        with np.load(Path(path), allow_pickle=False) as f:
-            data = {k: f[k] for k in f.files}
+        try:
+            with np.load(Path(path), allow_pickle=False) as f:
+                data = {k: f[k] for k in f.files}
+            acts = json.loads(str(data["activations"])) if "activations" in data else None
+        except (OSError, ValueError) as exc:
+            raise InputError(f"{path}: cannot read the network archive: {exc}") from None
         n = sum(1 for k in data if k.startswith("W"))
         allowed = {f"W{i}" for i in range(n)} | {f"b{i}" for i in range(n)} | {"activations"}
         if n == 0 or set(data) - allowed:
-            raise InputError(f"{path}: expected arrays W0..W{max(n - 1, 0)}, b0.. and 'activations', got {sorted(data)}")
-        if "activations" in data:
-            acts = json.loads(str(data["activations"]))
+            raise InputError(f"{path}: expected arrays W0..W{max(n - 1, 0)}, b0.. and 'activations', "
+                             f"got {sorted(data)}")
+        if acts is not None:
             if not isinstance(acts, list) or len(acts) != n:
                 raise DimensionError(f"{path}: activations: expected a list of {n} entries, got {acts!r:.80}")
         elif activation is None:
@@ -312,9 +322,12 @@ class FeedForward:
         layers = []
         for i, wfile in enumerate(files):
             bfile = path / f"b{i + 1}.csv"
-            b = np.loadtxt(bfile, delimiter=",", ndmin=1) if bfile.is_file() else None
-            act = activation if i < len(files) - 1 else "identity"
-            layers.append(Layer.build(f"layers[{i}]", np.loadtxt(wfile, delimiter=",", ndmin=2), b, act))
+            try:
+                W = np.loadtxt(wfile, delimiter=",", ndmin=2)
+                b = np.loadtxt(bfile, delimiter=",", ndmin=1) if bfile.is_file() else None
+            except ValueError as exc:
+                raise InputError(f"{wfile.parent}: malformed weight file for layers[{i}]: {exc}") from None
+            layers.append(Layer.build(f"layers[{i}]", W, b, activation if i < len(files) - 1 else "identity"))
         return cls(layers)
 
 
@@ -369,10 +382,12 @@ class ImplicitNetwork:
         for key, shape in shapes.items():
             value = np.zeros(shape) if given[key] is None else as_array(f"ImplicitNetwork.{key}", given[key], 2)
             expect_shape(f"ImplicitNetwork.{key}", value.shape, shape)
+            value.setflags(write=False)
             setattr(self, key, value)
         for key, size, value in (("b_x", nx, b_x), ("b_v", nphi, b_v), ("b_u", p, b_u)):
             vec = np.zeros(size) if value is None else as_array(f"ImplicitNetwork.{key}", value, 1)
             expect_shape(f"ImplicitNetwork.{key}", vec.shape, (size,))
+            vec.setflags(write=False)
             setattr(self, key, vec)
         self.bank = ActivationBank(Layer.build("ImplicitNetwork", np.zeros((nphi, 0)), None, activations).activations)
         self.tol, self.max_iter = float(tol), int(max_iter)
@@ -450,14 +465,16 @@ class ImplicitNetwork:
             for idx, bank in zip(self._levels, self._level_banks):
                 w[:, idx] = bank.forward(c[:, idx] + w @ self.D11[idx].T)
             return w, c + w @ self.D11.T
-        # Peaceman-Rachford on w~ = w / beta: 0 in (I - W~) w~ - c + d f(w~), prox_f = phi / beta, R_A = (2I - W~)^-1
+        # Peaceman-Rachford for w~ = w / beta (step 1): 0 in (I - W~) w~ - c + df(w~) with W~ = D11 B,
+        # prox_f = phi / beta (slope in [0, 1]) and resolvent (2I - W~)^-1 (x + c) of the affine part
         scale, u, res = self._scale, c.copy(), np.inf
         for _ in range(self.max_iter):
             z = self.bank.forward(u) / scale
             r = 2 * z - u
             u = 2 * sla.lu_solve(self._lu, (r + c).T).T - r
             w = z * scale
-            res = float(np.max(np.abs(w - self.bank.forward(c + w @ self.D11.T)) / (1 + np.abs(w)), initial=0.0))
+            gap = np.abs(w - self.bank.forward(c + w @ self.D11.T)) / (1 + np.abs(w))
+            res = float(np.max(gap, initial=0.0))
             if res <= self.tol:
                 return w, c + w @ self.D11.T
         raise SolveError(f"implicit network: Peaceman-Rachford solve did not converge in {self.max_iter} "
@@ -465,7 +482,7 @@ class ImplicitNetwork:
                          f"{self._lam:.3g}); raise max_iter or check the scaling of D11")
 
     def solve(self, x_phi: object, x: object) -> np.ndarray:
-        """Neuron outputs ``w`` solving eq:RENActivationFunction for state ``x_phi`` (``None``: zeros) and input ``x``."""
+        """Neuron outputs ``w`` of eq:RENActivationFunction for state ``x_phi`` (``None``: zeros), input ``x``."""
         xp, x2, single = self._batches(x_phi, x)
         w = self._solve(xp, x2)[0]
         return w[0] if single else w

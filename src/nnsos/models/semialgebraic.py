@@ -77,12 +77,30 @@ class LoopSets:
         z = np.hstack(cols)
         return z - np.concatenate([np.zeros(self.n), self.lambda0])
 
+    def unshift(self, p: Polynomial) -> tuple[Polynomial, list[str]]:
+        """A polynomial in ``dz`` in the problem's original coordinates, with its variable names.
+
+        Polynomials of the state alone come back in the state variables; otherwise the lifting variables
+        are un-shifted (``lambda = dlambda + lambda0``) and named as in :meth:`lifting_table`.
+        """
+        states = list(self.loop.state_names)
+        if p.nterms == 0 or not np.any(p.exps[:, self.n:]):
+            return Polynomial(p.exps[:, : self.n].copy(), p.coefs.copy(), check=False), states
+        zv = Polynomial.variables(self.nz)
+        shifted = [zv[i] for i in range(self.n)] + [zv[self.n + k] - float(c) for k, c in enumerate(self.lambda0)]
+        return p.compose(shifted), states + self.lifting_names()
+
+    def lifting_names(self) -> list[str]:
+        """Names of the (un-shifted) lifting variables."""
+        return [nm[1:] for nm in self.names[self.n:]]
+
     def lifting_table(self) -> dict:
         """Names and meaning of the lifting variables, for result.json (``lifting``)."""
         out = {}
-        for k, name in enumerate(self.names[self.n:]):
+        for k, name in enumerate(self.lifting_names()):
             out[name] = {"equilibrium_value": float(self.lambda0[k]),
-                         "meaning": f"shifted lifting variable: {name} minus its value at the equilibrium"}
+                         "meaning": "output of neuron " + name.split("_aux")[0] + (" (auxiliary variable)" if "_aux" in name else "")
+                         + ", a function of the state through the network's forward pass"}
         return out
 
 
@@ -162,3 +180,51 @@ def build_loop_sets(loop: NeuralLoop, redundant: bool = True) -> LoopSets:
     for k, i in enumerate(kept):
         names += [f"d{loop.neuron_names[i]}_aux{j}" for j in range(aux_sizes[k])]
     return LoopSets(loop, names, n, xplus, g, g_tags, h, h_tags, lambda0, kept, aux_slices)
+
+
+@dataclass
+class SuccessorSets:
+    """``K_L`` with successor lifting variables: ``xi = [x, dlambda, dlambda+]`` (``eq:SemialgebraicComposedLoopSet``).
+
+    ``g_plus``/``h_plus`` are ``g(zeta+)``/``h(zeta+)`` with ``x+`` substituted; ``to_xi`` embeds polynomials in
+    ``dz`` into the ``xi`` space and ``next_subs`` maps ``zeta -> zeta+`` for composing ``V(zeta+)``.
+    """
+
+    base: LoopSets
+    names: list[str]
+    g: list[Polynomial]
+    h: list[Polynomial]
+    g_plus: list[Polynomial]
+    h_plus: list[Polynomial]
+    next_subs: list[Polynomial]
+
+    @property
+    def nxi(self) -> int:
+        """Number of variables of ``xi``."""
+        return len(self.names)
+
+    def to_xi(self, p: Polynomial) -> Polynomial:
+        """Embed a polynomial in ``dz`` into the ``xi`` space."""
+        return p.embed(self.nxi, list(range(p.nvars)))
+
+    def lift(self, x: np.ndarray) -> np.ndarray:
+        """``xi(x)`` for a batch of states (forward passes at ``x`` and at ``x+``)."""
+        z = self.base.lift(x)
+        zp = self.base.lift(self.base.loop.step(x))
+        return np.hstack([z, zp[:, self.base.n:]])
+
+
+def with_successor(sets: LoopSets) -> SuccessorSets:
+    """Add successor lifting variables ``dlambda+`` and the constraints ``g(zeta+) >= 0``, ``h(zeta+) = 0``."""
+    n, nz = sets.n, sets.nz
+    nlam = nz - n
+    nxi = nz + nlam
+    emb = lambda p: p.embed(nxi, list(range(nz)))  # noqa: E731
+    xv = Polynomial.variables(nxi)
+    subs = [emb(p) for p in sets.xplus] + xv[nz:]
+    g = [emb(p) for p in sets.g]
+    h = [emb(p) for p in sets.h]
+    g_plus = [p.compose(subs) for p in sets.g]
+    h_plus = [p.compose(subs) for p in sets.h]
+    names = list(sets.names) + [f"{nm}+" for nm in sets.names[n:]]
+    return SuccessorSets(sets, names, g, h, g_plus, h_plus, subs)

@@ -120,8 +120,7 @@ def _assemble(items: Sequence[tuple[str, Any]]) -> FeedForward:
                 raise InputError("the network must start with a Linear layer before any activation")
             if not layers[-1].is_affine:  # two activations in a row: insert an identity map between them
                 layers.append(Layer.build(f"layers[{len(layers)}]", np.eye(layers[-1].W.shape[0])))
-            last = layers[-1]
-            layers[-1] = Layer(last.W, last.b, (payload,) * last.W.shape[0])
+            layers[-1] = Layer.build(f"layers[{len(layers) - 1}]", layers[-1].W, layers[-1].b, payload)
     if not layers:
         raise InputError("the network has no Linear layer")
     return FeedForward(_with_output(layers))

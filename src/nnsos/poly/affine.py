@@ -25,11 +25,29 @@ GramProvider = Callable[[int], np.ndarray]
 
 
 # ---------------------------------------------------------------------------------------------- expressions
-class Expr:
-    """Node of the construction tree of an :class:`AffinePoly`; ``evaluate`` rebuilds it numerically."""
+def _num(values: np.ndarray, mode: str) -> np.ndarray:
+    """Numbers as used in each evaluation mode: themselves, magnitudes, or 1 per non-zero (term counting)."""
+    if mode == "abs":
+        return np.abs(values)
+    if mode == "count":
+        return (values != 0).astype(float)
+    return values
 
-    def evaluate(self, x: np.ndarray, gram: GramProvider, absolute: bool = False) -> Polynomial:
-        """Value at decision vector ``x``; with ``absolute`` every number is replaced by its magnitude."""
+
+def _poly(p: Polynomial, mode: str) -> Polynomial:
+    return p if mode == "value" else Polynomial(p.exps, _num(p.coefs, mode), check=False)
+
+
+class Expr:
+    """Node of the construction tree of an :class:`AffinePoly`; ``evaluate`` rebuilds it numerically.
+
+    ``mode`` is ``"value"`` (the polynomial), ``"abs"`` (every number replaced by its magnitude: per
+    monomial, the sum of the magnitudes of all contributions) or ``"count"`` (every non-zero number replaced
+    by 1: per monomial, the number of products summed). The last two bound the rounding error.
+    """
+
+    def evaluate(self, x: np.ndarray, gram: GramProvider, mode: str = "value") -> Polynomial:
+        """Value at decision vector ``x`` in the given mode."""
         raise NotImplementedError
 
 
@@ -39,8 +57,8 @@ class ConstExpr(Expr):
 
     poly: Polynomial
 
-    def evaluate(self, x, gram, absolute=False):
-        return self.poly.abs_coefs() if absolute else self.poly
+    def evaluate(self, x, gram, mode="value"):
+        return _poly(self.poly, mode)
 
 
 @dataclass(frozen=True)
@@ -51,9 +69,9 @@ class LinearLeaf(Expr):
     index: np.ndarray
     scale: np.ndarray
 
-    def evaluate(self, x, gram, absolute=False):
-        c = self.scale * x[self.index]
-        return Polynomial.from_terms(self.basis, np.abs(c) if absolute else c, nvars=self.basis.shape[1])
+    def evaluate(self, x, gram, mode="value"):
+        c = _num(self.scale * x[self.index], mode)
+        return Polynomial.from_terms(self.basis, c, nvars=self.basis.shape[1])
 
 
 @dataclass(frozen=True)
@@ -63,9 +81,8 @@ class GramLeaf(Expr):
     basis: np.ndarray
     block: int
 
-    def evaluate(self, x, gram, absolute=False):
-        q = gram(self.block)
-        q = np.abs(q) if absolute else q
+    def evaluate(self, x, gram, mode="value"):
+        q = _num(gram(self.block), mode)
         s, n = self.basis.shape
         exps = (self.basis[:, None, :] + self.basis[None, :, :]).reshape(s * s, n)
         return Polynomial.from_terms(exps, q.ravel(), nvars=n)
@@ -77,10 +94,10 @@ class SumExpr(Expr):
 
     terms: tuple[Expr, ...]
 
-    def evaluate(self, x, gram, absolute=False):
+    def evaluate(self, x, gram, mode="value"):
         out = None
         for t in self.terms:
-            v = t.evaluate(x, gram, absolute)
+            v = t.evaluate(x, gram, mode)
             out = v if out is None else out + v
         return out
 
@@ -92,8 +109,8 @@ class ScaleExpr(Expr):
     term: Expr
     factor: float
 
-    def evaluate(self, x, gram, absolute=False):
-        return self.term.evaluate(x, gram, absolute) * (abs(self.factor) if absolute else self.factor)
+    def evaluate(self, x, gram, mode="value"):
+        return self.term.evaluate(x, gram, mode) * float(_num(np.array([self.factor]), mode)[0])
 
 
 @dataclass(frozen=True)
@@ -103,9 +120,8 @@ class MulExpr(Expr):
     term: Expr
     poly: Polynomial
 
-    def evaluate(self, x, gram, absolute=False):
-        p = self.poly.abs_coefs() if absolute else self.poly
-        return self.term.evaluate(x, gram, absolute) * p
+    def evaluate(self, x, gram, mode="value"):
+        return self.term.evaluate(x, gram, mode) * _poly(self.poly, mode)
 
 
 @dataclass(frozen=True)
@@ -115,9 +131,8 @@ class ComposeExpr(Expr):
     term: Expr
     subs: tuple[Polynomial, ...]
 
-    def evaluate(self, x, gram, absolute=False):
-        subs = [s.abs_coefs() for s in self.subs] if absolute else list(self.subs)
-        return self.term.evaluate(x, gram, absolute).compose(subs)
+    def evaluate(self, x, gram, mode="value"):
+        return self.term.evaluate(x, gram, mode).compose([_poly(s, mode) for s in self.subs])
 
 
 # ---------------------------------------------------------------------------------------------- affine poly
@@ -224,7 +239,12 @@ class AffinePoly:
             raise PolynomialInvariantError("the product of two affine polynomials is not affine in the decision variables")
         if not isinstance(other, Polynomial):
             f = float(other)
-            return AffinePoly(self.exps, self.A * f, self.b * f, ScaleExpr(self.expr, f))
+            a, b = (self.A * f).tocsr(), self.b * f
+            a.eliminate_zeros()
+            keep = (np.diff(a.indptr) > 0) | (b != 0)
+            if not keep.all():  # a zero factor or underflow: keep the no-structural-zero invariant
+                return AffinePoly(self.exps[keep], a[keep], b[keep], ScaleExpr(self.expr, f))
+            return AffinePoly(self.exps, a, b, ScaleExpr(self.expr, f))
         if other.nvars != self.nvars:
             raise PolynomialInvariantError(f"cannot multiply polynomials in {self.nvars} and {other.nvars} variables")
         k, m = other.nterms, self.exps.shape[0]

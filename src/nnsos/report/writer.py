@@ -33,6 +33,10 @@ def write_json(result: AnalysisResult, problem: Problem, path: Path) -> dict:
     """Write ``result.json`` and return the dictionary written."""
     data = {"problem": problem.name, "description": problem.description, "states": list(problem.loop.state_names),
             "source": problem.source, **result.to_dict()}
+    if result.certified:
+        from nnsos.check.serialize import certificate_to_dict
+
+        data["certificate"] = {label: certificate_to_dict(prog, x) for label, prog, x in result.certificates}
     data = _jsonable(data)
     path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
     return data

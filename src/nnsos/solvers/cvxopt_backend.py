@@ -131,7 +131,13 @@ class CVXOPTBackend(Backend):
         opts, kkt = self.solver_options(options)
         note = "CVXOPT has no time limit; time_limit ignored" if options.time_limit is not None else ""
         t0 = time.perf_counter()
-        sol = cvxopt.solvers.conelp(c, _to_cvxopt(g), h, dims, a, b, kktsolver=kkt, options=opts)
+        try:
+            sol = cvxopt.solvers.conelp(c, _to_cvxopt(g), h, dims, a, b, kktsolver=kkt, options=opts)
+        except ArithmeticError:  # singular KKT system (rank([G; A]) < n): retry with the LDL factorisation
+            sol = None
+        if kkt is None and (sol is None or str(sol["status"]) != "optimal"):
+            # dependent free columns (e.g. equality multipliers h_j h_k - h_k h_j) defeat the default solver
+            sol = cvxopt.solvers.conelp(c, _to_cvxopt(g), h, dims, a, b, kktsolver="ldl", options=opts)
         elapsed = time.perf_counter() - t0
         raw = str(sol["status"])
         status = self.map_status(raw)

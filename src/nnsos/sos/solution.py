@@ -16,6 +16,7 @@ from nnsos.poly.polynomial import Polynomial
 from nnsos.solvers.base import SolverOptions, SolverResult, Status, get_backend
 from nnsos.sos.conic import PresolveInfeasible, presolve
 from nnsos.sos.program import GramBlock, SOSProgram, smat
+from nnsos.sos.refine import refine_free
 
 
 @dataclass
@@ -74,7 +75,10 @@ def solve_program(program: SOSProgram, solver: str = "clarabel", **options) -> S
     res = backend.solve(reduced, opts)
     t3 = time.perf_counter()
     x = cmap.to_program(pmap.to_full(res.x)) if res.x is not None and res.status.has_solution else None
+    refine_info = {}
+    if x is not None:
+        x, refine_info = refine_free(program, x)
     timing = {"assemble_s": t1 - t0, "presolve_s": t2 - t1, "solve_s": t3 - t2}
     info = {"dropped_rows": pmap.dropped_rows, "pinned_free": pmap.pinned_free,
-            "dependent_check_skipped": pmap.dependent_check_skipped, **reduced.summary()}
+            "dependent_check_skipped": pmap.dependent_check_skipped, "refinement": refine_info, **reduced.summary()}
     return SOSSolution(program, res.status, x, res, timing, info)

@@ -1,0 +1,449 @@
+"""``nnsos check``: re-check a saved ``result.json`` from scratch, through a code path separate from the run's.
+
+Nothing here uses :class:`~nnsos.sos.program.SOSProgram`, :class:`~nnsos.poly.affine.AffinePoly` or
+:mod:`nnsos.check.certificate`. From the ``certificate`` entry (:mod:`nnsos.check.serialize`) each identity
+is rebuilt with plain :class:`~nnsos.poly.polynomial.Polynomial` arithmetic by a small evaluator over the
+dictionaries, which also sums the magnitudes of all contributions per monomial (a rounding-error bound
+``gamma_K * |contributions|``). The soundness rule is the one of :mod:`nnsos.check.certificate`, re-implemented:
+
+1. every Gram matrix inside an identity (``V``'s and the multipliers') must be symmetric and *proven* PSD,
+   ``lambda_min(Q) - eig_err(Q) >= 0`` with ``eig_err(Q) = 2 s eps ||Q||_F``. Unlike the run's check, no
+   lifting ``Q + t I`` is attempted: a multiplier that is not proven PSD makes its identity unsound.
+   Decision values marked non-negative must be ``>= 0`` (no clipping either);
+2. SOS identity ``p = nu^T Q nu``: the residual on monomials outside the remainder's Gram support must be
+   within the rounding bound; inside, ``r = nu^T R nu`` (each coefficient plus its bound placed on one pair,
+   diagonal preferred) and the identity is sound iff ``lambda_min(Q) - eig_err(Q) > ||R||_F``;
+3. ``zero`` identities vanish up to the bound; ``nonneg`` scalars are at least the bound.
+
+Then the claimed Lyapunov function (and region) must be the one the certificate proves (the ``binding``
+check), and the loop, rebuilt from ``data["source"]``, is re-simulated with a fresh seed and searched for
+violations of ``V(x) - V(x+) - |x|^2 >= 0`` (and of invariance for local results) by dense sampling plus
+Nelder-Mead from the worst samples. The verdict is ``confirmed`` only when all of that passes.
+"""
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+from scipy.optimize import minimize
+
+from nnsos.errors import InputError, NNSOSError
+from nnsos.poly.polynomial import Polynomial
+
+EPS = float(np.finfo(float).eps)
+ROUNDING_K = 10_000  # bound on the length of any accumulation, as in the run's check
+REL_TOL = 1e-7  # relative tolerance of the decrease/invariance margins, as in the simulation check
+GAMMA = ROUNDING_K * EPS / (1 - ROUNDING_K * EPS)
+LYAPUNOV_BLOCKS = ("P", "V")  # Gram block names of V in the global and local programs
+
+
+class _Unsound(Exception):
+    """A number that makes an identity unsound (non-finite, asymmetric Gram, ...); not an input error."""
+
+
+# ------------------------------------------------------------------------------------------- parsing
+def _floats(value, where: str) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"result.json: {where}: expected numbers") from None
+    if not np.all(np.isfinite(arr)):
+        raise _Unsound(f"{where}: non-finite number")
+    return arr
+
+
+def _exps(value, nvars: int, where: str) -> np.ndarray:
+    try:
+        arr = np.asarray(value, dtype=np.int64).reshape(-1, nvars)
+    except (TypeError, ValueError):
+        raise InputError(f"result.json: {where}: expected rows of {nvars} non-negative integer exponents") from None
+    if np.any(arr < 0):
+        raise InputError(f"result.json: {where}: negative exponent")
+    return arr
+
+
+def _poly(d: dict, where: str) -> Polynomial:
+    n = int(d["nvars"])
+    return Polynomial.from_terms(_exps(d["exponents"], n, where), _floats(d["coefficients"], where), nvars=n)
+
+
+def _gram_poly(basis: np.ndarray, q: np.ndarray) -> Polynomial:
+    s, n = basis.shape
+    return Polynomial.from_terms((basis[:, None, :] + basis[None, :, :]).reshape(s * s, n), q.ravel(), nvars=n)
+
+
+def _gram(d: dict, nvars: int, where: str) -> tuple[np.ndarray, np.ndarray]:
+    basis = _exps(d["basis"], nvars, f"{where}.basis")
+    q = _floats(d["Q"], f"{where}.Q")
+    if q.shape != (basis.shape[0], basis.shape[0]):
+        raise InputError(f"result.json: {where}.Q: expected shape {(basis.shape[0],) * 2}, got {q.shape}")
+    asym = float(np.abs(q - q.T).max(initial=0.0))
+    if asym > 0:
+        raise _Unsound(f"{where}: Gram matrix is not symmetric (asymmetry {asym:.3g})")
+    return basis, q
+
+
+def _eig_err(q: np.ndarray) -> float:
+    return 2.0 * q.shape[0] * EPS * float(np.linalg.norm(q))
+
+
+# ------------------------------------------------------------------------------------------- evaluator
+class _Evaluator:
+    """Rebuilds one identity: value and magnitude polynomials; records Gram leaves and non-negativity."""
+
+    def __init__(self, nvars: int, where: str) -> None:
+        self.nvars, self.where = nvars, where
+        self.grams: list[tuple[str, np.ndarray, np.ndarray]] = []
+        self.negative_values: list[str] = []
+
+    def run(self, node: dict) -> tuple[Polynomial, Polynomial]:
+        op = node["op"]
+        if op == "const":
+            p = _poly(node["poly"], f"{self.where}.const")
+            return p, p.abs_coefs()
+        if op == "linear":
+            n = self.nvars
+            basis = _exps(node["exponents"], n, f"{self.where}.linear")
+            scale, vals = _floats(node["scale"], self.where), _floats(node["values"], self.where)
+            nonneg = np.asarray(node["nonneg"], dtype=bool)
+            if np.any(vals[nonneg] < 0):
+                self.negative_values.append(f"{','.join(node.get('vars', []))} = {vals[nonneg].min():.3g}")
+            c = scale * vals
+            return Polynomial.from_terms(basis, c, nvars=n), Polynomial.from_terms(basis, np.abs(c), nvars=n)
+        if op == "gram":
+            g = node["gram"]
+            basis, q = _gram(g, self.nvars, f"{self.where}.gram[{g.get('block')}]")
+            self.grams.append((str(g.get("block")), basis, q))
+            return _gram_poly(basis, q), _gram_poly(basis, np.abs(q))
+        if op == "sum":
+            parts = [self.run(t) for t in node["terms"]]
+            val, mag = Polynomial.zero(self.nvars), Polynomial.zero(self.nvars)
+            for v, m in parts:
+                val, mag = val + v, mag + m
+            return val, mag
+        if op == "scale":
+            f = float(_floats(node["factor"], self.where))
+            v, m = self.run(node["term"])
+            return v * f, m * abs(f)
+        if op == "mul":
+            p = _poly(node["poly"], f"{self.where}.mul")
+            v, m = self.run(node["term"])
+            return v * p, m * p.abs_coefs()
+        if op == "compose":
+            subs = [_poly(s, f"{self.where}.compose") for s in node["subs"]]
+            v, m = self.run(node["term"])
+            return v.compose(subs), m.compose([s.abs_coefs() for s in subs])
+        raise InputError(f"result.json: {self.where}: unknown expression node {op!r}")
+
+
+def _coef_map(p: Polynomial) -> dict[tuple, float]:
+    return {tuple(int(k) for k in e): float(c) for e, c in zip(p.exps, p.coefs)}
+
+
+def _residual_norm(basis: np.ndarray, mags: dict[tuple, float]) -> float:
+    """``||R||_F`` for ``R`` placing each magnitude on one basis pair (diagonal first, else split in two)."""
+    s = basis.shape[0]
+    place: dict[tuple, tuple[int, int]] = {}
+    for i in range(s):
+        place.setdefault(tuple(int(k) for k in 2 * basis[i]), (i, i))
+    for i in range(s):
+        for j in range(i + 1, s):
+            place.setdefault(tuple(int(k) for k in basis[i] + basis[j]), (i, j))
+    r = np.zeros((s, s))
+    for mono, m in mags.items():
+        i, j = place[mono]
+        if i == j:
+            r[i, i] += m
+        else:
+            r[i, j] += m / 2
+            r[j, i] += m / 2
+    return float(np.linalg.norm(r))
+
+
+def check_identity(con: dict, nvars: int, label: str) -> dict:
+    """Re-check one serialized constraint; returns residual_max, gram_min_eig, margin_needed, sound, reason."""
+    name = str(con.get("name"))
+    out = {"certificate": label, "name": name, "kind": con.get("kind"), "sound": False, "residual_max": None,
+           "rounding_bound": None, "gram_min_eig": None, "margin_needed": None, "multiplier_min_eig": None,
+           "reason": ""}
+    where = f"certificate.{label}.{name}"
+    try:
+        ev = _Evaluator(nvars, where)
+        value, mag = ev.run(con["expr"])
+        problems = list(f"decision value {v} must be non-negative" for v in ev.negative_values)
+        for block, _, q in ev.grams:
+            lam = float(np.linalg.eigvalsh(q)[0])
+            out["multiplier_min_eig"] = lam if out["multiplier_min_eig"] is None else min(out["multiplier_min_eig"], lam)
+            if lam - _eig_err(q) < 0:
+                problems.append(f"Gram matrix {block} is not proven PSD (min eigenvalue {lam:.3g}; no lifting is tried)")
+        if con["kind"] == "sos":
+            basis, q = _gram(con["remainder"], nvars, f"{where}.remainder")
+            value, mag = value - _gram_poly(basis, q), mag + _gram_poly(basis, np.abs(q))
+        resid, bound = _coef_map(value), {e: GAMMA * c for e, c in _coef_map(mag).items()}
+        out["residual_max"] = max((abs(c) for c in resid.values()), default=0.0)
+        out["rounding_bound"] = max(bound.values(), default=0.0)
+        if any(e not in bound for e in resid):
+            problems.append("residual on a monomial without contributions")
+        elif con["kind"] == "sos":
+            support = {tuple(int(k) for k in bi + bj) for bi in basis for bj in basis}
+            outside = max((abs(resid.get(e, 0.0)) - b for e, b in bound.items() if e not in support), default=-1.0)
+            lam = float(np.linalg.eigvalsh(q)[0])
+            need = _residual_norm(basis, {e: abs(resid.get(e, 0.0)) + b for e, b in bound.items() if e in support})
+            out.update(gram_min_eig=lam, margin_needed=need + _eig_err(q))
+            if outside > 0:
+                problems.append("residual outside the Gram support of the remainder exceeds the rounding bound")
+            elif not lam - _eig_err(q) > need:
+                problems.append(f"remainder min eigenvalue {lam:.3g} does not cover the residual bound {need + _eig_err(q):.3g}")
+        elif con["kind"] == "zero":
+            if any(abs(c) > bound[e] for e, c in resid.items()):
+                problems.append("identity residual exceeds the rounding bound")
+        elif con["kind"] == "nonneg":
+            zero = (0,) * nvars
+            if any(e != zero and abs(c) > bound[e] for e, c in resid.items()) or resid.get(zero, 0.0) < bound.get(zero, 0.0):
+                problems.append(f"scalar inequality not proven (value {resid.get(zero, 0.0):.3g})")
+        else:
+            raise InputError(f"result.json: {where}: unknown constraint kind {con['kind']!r}")
+        out["sound"], out["reason"] = not problems, "; ".join(problems)
+    except _Unsound as exc:
+        out["reason"] = str(exc)
+    except (KeyError, TypeError, IndexError, ValueError) as exc:
+        if isinstance(exc, NNSOSError) and not isinstance(exc, InputError):
+            raise InputError(f"result.json: {where}: {exc}") from None
+        if isinstance(exc, InputError):
+            raise
+        raise InputError(f"result.json: {where}: malformed entry ({type(exc).__name__}: {exc})") from None
+    return out
+
+
+# ------------------------------------------------------------------------------------------- binding
+def _binding(data: dict, certs: dict) -> dict:
+    """Is ``data["lyapunov"]`` (and the region) the ``V`` whose Gram block the certificate proves PSD?"""
+    lyap = Polynomial.from_dict(data["lyapunov"])
+    names = list(data["lyapunov"]["vars"])
+    for label, cert in certs.items():
+        for con in cert["constraints"]:
+            stack = [con["expr"]]
+            while stack:
+                node = stack.pop()
+                stack.extend(node.get("terms", []) + ([node["term"]] if "term" in node else []))
+                if node.get("op") == "gram" and node["gram"].get("block") in LYAPUNOV_BLOCKS:
+                    cvars = list(cert["vars"])
+                    if not set(names) <= set(cvars):
+                        return {"checked": True, "ok": False, "reason": "lyapunov variables are not certificate variables"}
+                    basis, q = _gram(node["gram"], len(cvars), f"certificate.{label}.V")
+                    v = _gram_poly(basis, q)
+                    idx = [cvars.index(s) for s in names]
+                    err = (v - lyap.embed(len(cvars), idx)).max_abs_coef()
+                    tol = 1e-8 * max(1.0, lyap.max_abs_coef())
+                    ok = err <= tol
+                    if ok and data.get("region") is not None:
+                        reg = Polynomial.from_dict(data["region"])
+                        ok = list(data["region"]["vars"]) == names and (reg - lyap).max_abs_coef() <= tol
+                    return {"checked": True, "ok": bool(ok), "certificate": label, "max_difference": err,
+                            "reason": "" if ok else "the reported lyapunov/region polynomial is not the certified V"}
+    return {"checked": False, "ok": True, "reason": "no Gram block of V found in the certificate"}
+
+
+# ------------------------------------------------------------------------------------------- falsification
+def _margins(loop, v: Polynomial, x: np.ndarray, inside: Callable | None, region: Polynomial | None,
+             level: float) -> tuple[np.ndarray, np.ndarray]:
+    """Decrease margin (min with the invariance margin for regions), two normalisations; ``+inf`` outside.
+
+    The first is the simulation check's ``m / (1 + |V(x)|)`` (violation when below ``-REL_TOL``); the second,
+    ``m / (|x|^2 + |V(x)|)``, is scale free, so minimising it does not collapse onto the origin.
+    """
+    xp = loop.step(x)
+    vx = v(x)
+    raw = vx - v(xp) - np.sum(x * x, axis=1)
+    m1 = raw / (1.0 + np.abs(vx))
+    m2 = raw / np.maximum(np.sum(x * x, axis=1) + np.abs(vx), 1e-300)
+    if inside is not None:
+        inv = (level - region(xp)) / (1.0 + abs(level))
+        keep = inside(x)
+        m1 = np.where(keep, np.minimum(m1, inv), np.inf)
+        m2 = np.where(keep, np.minimum(m2, inv), np.inf)
+    # not evaluable (overflow): no evidence either way
+    return np.where(np.isnan(m1), np.inf, m1), np.where(np.isnan(m2), np.inf, m2)
+
+
+def falsify(loop, v: Polynomial, points: np.ndarray, starts: int = 20, inside: Callable | None = None,
+            region: Polynomial | None = None, level: float = 0.0) -> dict:
+    """Search for violations of the decrease (and invariance) condition: samples, then Nelder-Mead.
+
+    Parameters
+    ----------
+    loop
+        The numeric closed loop (``loop.step``).
+    v
+        Claimed Lyapunov function in the state.
+    points
+        Dense samples of the claimed region.
+    starts
+        Number of worst samples (by the scale-free margin) to start a local minimisation from.
+    inside, region, level
+        For local results: membership test and the region ``{region <= level}`` (must be invariant).
+
+    Returns
+    -------
+    dict
+        ``worst_margin`` (normalised by ``1 + |V(x)|``, as in the simulation check), ``worst_relative_margin``
+        (scale free), ``worst_point``, ``violations`` (points with margin below ``-REL_TOL``), counts.
+    """
+    m1, m2 = _margins(loop, v, points, inside, region, level)
+    radius = 2.0 * float(np.abs(points).max(initial=1.0))  # stay in the sampled domain
+
+    def objective(z: np.ndarray) -> float:
+        if not np.all(np.isfinite(z)) or np.abs(z).max() > radius:
+            return 1e10
+        try:
+            val = float(_margins(loop, v, z[None, :], inside, region, level)[1][0])
+        except (NNSOSError, FloatingPointError, np.linalg.LinAlgError):
+            return 1e10
+        return min(val, 1e10)
+
+    ends = []
+    for i in np.argsort(m2)[:starts]:
+        if np.isfinite(m2[i]):
+            res = minimize(objective, points[i], method="Nelder-Mead",
+                           options={"maxiter": 200 * points.shape[1], "maxfev": 300 * points.shape[1],
+                                    "xatol": 1e-12, "fatol": 1e-15})
+            ends.append(res.x)
+    e1, e2 = _margins(loop, v, np.array(ends), inside, region, level) if ends else (np.zeros(0), np.zeros(0))
+    all1, all2 = np.concatenate([m1, e1]), np.concatenate([m2, e2])
+    pts = np.vstack([points] + ([np.array(ends)] if ends else []))
+    w = int(np.argmin(all1))
+    return {"samples": int(points.shape[0]), "starts": len(ends), "worst_margin": float(all1[w]),
+            "worst_point": pts[w].tolist(), "worst_relative_margin": float(all2.min()),
+            "violations": int(np.sum(all1 < -REL_TOL))}
+
+
+# ------------------------------------------------------------------------------------------- driver
+def _rebuild(source):
+    """The problem a result was computed for, from ``{"example": name}`` or ``{"file": path}``."""
+    if isinstance(source, dict) and isinstance(source.get("example"), str):
+        from nnsos.examples import get_example
+
+        return get_example(source["example"])
+    if isinstance(source, dict) and isinstance(source.get("file"), str):
+        from nnsos.io.problem_file import load_problem
+
+        return load_problem(source["file"])
+    raise InputError(f"result.json: source: expected {{'example': name}} or {{'file': path}}, got {source!r:.80}")
+
+
+def _certificates(data: dict) -> dict:
+    certs = data.get("certificate")
+    if not isinstance(certs, dict) or not certs:
+        raise InputError("result.json: a certified result needs a non-empty 'certificate' entry")
+    for label, cert in certs.items():
+        if (not isinstance(cert, dict) or not isinstance(cert.get("constraints"), list)
+                or not isinstance(cert.get("vars"), list) or cert.get("nvars") != len(cert["vars"])):
+            raise InputError(f"result.json: certificate.{label}: expected {{vars, nvars, constraints}}")
+    return certs
+
+
+def recheck(data: dict, samples: int = 20_000, seed: int = 20_251_212, starts: int = 20) -> dict:
+    """Re-check a loaded ``result.json`` from scratch (see the module docstring).
+
+    Parameters
+    ----------
+    data
+        The parsed ``result.json``.
+    samples
+        Initial states for the re-simulation and, separately, dense samples for the falsification.
+    seed
+        Random seed (deliberately not the run's seed 0).
+    starts
+        Local minimisations of the margin, started from the worst samples.
+
+    Returns
+    -------
+    dict
+        ``identities`` (per identity: residual_max, gram_min_eig, margin_needed, sound, reason), ``sound``,
+        ``binding``, ``simulation``, ``falsification``, ``verdict`` (``"confirmed"`` or ``"rejected"``) and
+        ``reason``.
+
+    Raises
+    ------
+    InputError
+        ``data`` is not a result, its certificate is malformed, or its source cannot be rebuilt.
+    """
+    from nnsos.check.simulation import check_trajectories, sample_global, sample_region
+
+    if not isinstance(data, dict) or not isinstance(data.get("verdict"), str):
+        raise InputError("result.json: expected a mapping with a 'verdict' entry")
+    out = {"problem": data.get("problem"), "claimed": data["verdict"], "method": data.get("method"),
+           "identities": [], "sound": False, "binding": None, "simulation": None, "falsification": None}
+    if data["verdict"] not in ("GAS", "LAS"):
+        return {**out, "verdict": "rejected", "reason": f"nothing to check: verdict {data['verdict']}"}
+    certs = _certificates(data)
+    for label, cert in certs.items():
+        out["identities"] += [check_identity(con, int(cert["nvars"]), str(label)) for con in cert["constraints"]]
+    out["sound"] = bool(out["identities"]) and all(i["sound"] for i in out["identities"])
+    local = data["verdict"] == "LAS"
+    try:
+        v = Polynomial.from_dict(data["lyapunov"])
+        region = Polynomial.from_dict(data["region"]) if local else None
+        level = float(data["region"]["level"]) if local else 0.0
+        out["binding"] = _binding(data, certs)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"result.json: malformed lyapunov/region entry ({type(exc).__name__}: {exc})") from None
+    problem = _rebuild(data.get("source"))
+    loop, n = problem.loop, problem.loop.n
+    reasons = []
+    if not out["sound"]:
+        bad = [f"{i['certificate']}.{i['name']}: {i['reason']}" for i in out["identities"] if not i["sound"]]
+        reasons.append("certificate not proven: " + "; ".join(bad[:3]))
+    if not out["binding"]["ok"]:
+        reasons.append(out["binding"]["reason"])
+    if list(data["lyapunov"]["vars"]) != list(loop.state_names):
+        reasons.append(f"lyapunov variables {data['lyapunov']['vars']} are not the problem's states {loop.state_names}")
+        return {**out, "verdict": "rejected", "reason": "; ".join(reasons)}
+    steps = int(problem.settings.get("local" if local else "global", {}).get("steps", 30 if local else 10))
+    inside = None
+    if local:
+        if problem.box is None:
+            return {**out, "verdict": "rejected", "reason": "; ".join(reasons + ["the problem has no box to sample"])}
+        lo, hi = (np.asarray(b, dtype=float) for b in problem.box)
+        inside = lambda x: region(x) <= level  # noqa: E731
+        x0 = sample_region(inside, lo, hi, samples, seed=seed)
+        dense = sample_region(inside, lo, hi, samples, seed=seed + 1)
+        if x0.shape[0] == 0:
+            return {**out, "verdict": "rejected", "reason": "; ".join(reasons + ["no sample of the region in the box"])}
+    else:
+        x0 = sample_global(n, samples, seed=seed)
+        dense = sample_global(n, samples // 2, seed=seed + 1)
+        if problem.box is not None:
+            rng = np.random.default_rng(seed + 2)
+            lo, hi = (np.asarray(b, dtype=float) for b in problem.box)
+            dense = np.vstack([dense, rng.uniform(lo, hi, size=(samples - dense.shape[0], n))])
+    sim = check_trajectories(loop, v, x0, steps, inside).to_dict()
+    out["simulation"] = {**sim, "seed": seed}
+    out["falsification"] = falsify(loop, v, dense, starts, inside, region, level)
+    if sim["violations"]:
+        reasons.append(f"simulation found {sim['violations']} violations")
+    fal = out["falsification"]
+    if fal["violations"]:
+        reasons.append(f"falsification found {fal['violations']} violations (worst margin {fal['worst_margin']:.3g} "
+                       f"at {np.round(fal['worst_point'], 6).tolist()})")
+    if reasons:
+        return {**out, "verdict": "rejected", "reason": "; ".join(reasons)}
+    return {**out, "verdict": "confirmed",
+            "reason": (f"all {len(out['identities'])} identities proven independently, V matches the certificate"
+                       f"{'' if out['binding']['checked'] else ' (not checked)'}, re-simulation ({sim['n_samples']} "
+                       f"samples) and falsification (worst margin {fal['worst_margin']:.3g}) clean")}
+
+
+def to_jsonable(obj):
+    """Plain JSON types (non-finite floats as strings), for ``nnsos check --out``."""
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple, np.ndarray)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, (bool, np.bool_)):
+        return bool(obj)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        return float(obj) if np.isfinite(obj) else str(float(obj))
+    return obj

@@ -1,0 +1,71 @@
+"""Exact-cancellation refinement (a projection, judged afterwards by the independent check).
+
+Coefficient rows of an identity whose monomial lies outside the Gram support of its remainder block cannot
+be absorbed by the remainder's PSD margin: they must cancel exactly among the other terms (e.g. a constant
+multiplier on ``g_i`` in ``I_0`` against a constant multiplier on ``h_j``). An interior-point solver meets
+them only to its tolerance (``1e-10``). :func:`refine_free` moves the decision variables *other than the
+remainder blocks* (free multipliers first; multiplier scalars and multiplier Gram entries too when free
+variables alone cannot do it) by the least-norm correction that solves those rows, in the spirit of the
+rounding-and-projection step of Peyrl and Parrilo. Remainder Gram matrices are never changed, and nothing
+is made PSD here: the certificate check afterwards judges the refined point on its own (multiplier blocks
+must still be PSD, residuals must still be covered), and a refinement that does not help is discarded.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as la
+
+from nnsos.poly.basis import contains_rows, gram_support
+from nnsos.sos.program import SOSProgram
+
+
+def outside_rows(program: SOSProgram) -> tuple[np.ndarray, np.ndarray]:
+    """Stacked rows ``(A, b)`` (meaning ``A x = b``) of all coefficients outside their remainder's support."""
+    mats, rhs = [], []
+    for con in program.constraints:
+        if con.kind == "nonneg":
+            continue
+        expr = con.solver_expr(program.gram_polys)
+        mask = np.ones(expr.exps.shape[0], dtype=bool)
+        if con.kind == "sos":
+            mask = ~contains_rows(gram_support(con.block.basis), expr.exps)
+        if mask.any():
+            a = expr.A[mask].toarray()
+            full = np.zeros((a.shape[0], program.ndec))
+            full[:, : a.shape[1]] = a
+            mats.append(full)
+            rhs.append(-expr.b[mask])
+    if not mats:
+        return np.zeros((0, program.ndec)), np.zeros(0)
+    return np.vstack(mats), np.concatenate(rhs)
+
+
+def movable_columns(program: SOSProgram, free_only: bool) -> np.ndarray:
+    """Decision variables the refinement may move: free ones, or everything but remainder blocks."""
+    remainder = {b.offset for b in program.blocks if b.remainder}
+    idx = [np.arange(v.start, v.start + v.length) for v in program.variables
+           if v.kind == "free" or (not free_only and v.start not in remainder)]
+    return np.concatenate(idx) if idx else np.zeros(0, dtype=int)
+
+
+def refine_free(program: SOSProgram, x: np.ndarray) -> tuple[np.ndarray, dict]:
+    """Least-norm correction of the free variables so that out-of-support rows hold to rounding level."""
+    a, b = outside_rows(program)
+    info = {"rows": int(a.shape[0]), "before": 0.0, "after": 0.0}
+    if a.shape[0] == 0:
+        return x, info
+    r = a @ x - b
+    info["before"] = float(np.abs(r).max(initial=0.0))
+    best = x
+    info["after"] = info["before"]
+    for free_only in (True, False):
+        cols = movable_columns(program, free_only)
+        if cols.size == 0 or info["after"] <= 1e-15 * max(1.0, float(np.abs(x).max())):
+            continue
+        delta, *_ = la.lstsq(a[:, cols], -(a @ best - b))
+        x2 = best.copy()
+        x2[cols] += delta
+        after = float(np.abs(a @ x2 - b).max(initial=0.0))
+        if after < info["after"]:
+            best, info["after"], info["moved"] = x2, after, "free" if free_only else "all multipliers"
+    return best, info
