@@ -47,7 +47,7 @@ def _run(problem, method: Optional[str], solver: str, out: Optional[Path], debug
     console.print(f"[bold]nnsos[/bold] {problem.name}: method [cyan]{method}[/cyan], solver [cyan]{solver}[/cyan]")
     t0 = time.perf_counter()
     opts = {"time_limit": time_limit} if time_limit else None
-    result = run_method(problem, method, solver, opts)
+    result = run_method(problem, method, solver, opts, progress=lambda line: console.print(f"  [dim]{line}[/dim]"))
     data = write_outputs(result, problem, out)
     colour = "green" if result.certified else "yellow"
     console.print(f"verdict [bold {colour}]{result.verdict}[/bold {colour}]: {result.reason}")
@@ -62,7 +62,7 @@ def _run(problem, method: Optional[str], solver: str, out: Optional[Path], debug
 
 @app.command()
 def verify(problem_file: Path = typer.Argument(..., help="problem YAML file"),
-           method: Optional[str] = typer.Option(None, help="global | local | local-sdp-only"),
+           method: Optional[str] = typer.Option(None, help="global | local | local-sdp-only | reduced | sequential"),
            solver: str = typer.Option("clarabel", help="clarabel | scs | cvxopt | mosek"),
            out: Optional[Path] = typer.Option(None, help="output folder (default results/<name>/)"),
            time_limit: Optional[float] = typer.Option(None, help="solver time limit per SDP, seconds"),
@@ -82,7 +82,7 @@ def verify(problem_file: Path = typer.Argument(..., help="problem YAML file"),
 @app.command()
 def example(name: Optional[str] = typer.Argument(None, help="example name (see --list)"),
             list_: bool = typer.Option(False, "--list", help="list the built-in examples"),
-            method: Optional[str] = typer.Option(None, help="global | local | local-sdp-only"),
+            method: Optional[str] = typer.Option(None, help="global | local | local-sdp-only | reduced | sequential"),
             solver: str = typer.Option("clarabel", help="clarabel | scs | cvxopt | mosek"),
             out: Optional[Path] = typer.Option(None, help="output folder (default results/<name>/)"),
             time_limit: Optional[float] = typer.Option(None, help="solver time limit per SDP, seconds"),
@@ -102,6 +102,19 @@ def example(name: Optional[str] = typer.Argument(None, help="example name (see -
         _fail(exc, debug)
 
 
+def _plain(obj):
+    """JSON-ready copy of a report (numpy scalars to Python numbers, non-finite floats to strings)."""
+    import math
+
+    if isinstance(obj, dict):
+        return {str(k): _plain(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_plain(v) for v in obj]
+    if hasattr(obj, "item") and not isinstance(obj, (str, bytes)):  # numpy scalar
+        obj = obj.item()
+    return str(obj) if isinstance(obj, float) and not math.isfinite(obj) else obj
+
+
 @app.command()
 def check(result_file: Path = typer.Argument(..., help="result.json written by verify/example"),
           out: Optional[Path] = typer.Option(None, help="write the re-check report to this JSON file"),
@@ -113,7 +126,7 @@ def check(result_file: Path = typer.Argument(..., help="result.json written by v
     try:
         import json
 
-        from nnsos.check.recheck import recheck, to_jsonable
+        from nnsos.check.recheck import recheck
 
         if not result_file.is_file():
             raise NNSOSError(f"result file {str(result_file)!r} not found")
@@ -123,9 +136,10 @@ def check(result_file: Path = typer.Argument(..., help="result.json written by v
             raise NNSOSError(f"{result_file.name}: not valid JSON ({str(exc).splitlines()[0]})") from None
         if samples < 1 or starts < 0:
             raise NNSOSError(f"--samples must be positive and --starts non-negative, got {samples}, {starts}")
-        console.print(f"[bold]nnsos check[/bold] {result_file}: problem {data.get('problem') if isinstance(data, dict) else None}")
         t0 = time.perf_counter()
         rep = recheck(data, samples=samples, seed=seed, starts=starts)
+        console.print(f"[bold]nnsos check[/bold] {result_file}: problem {rep['problem']}, claimed {rep['claimed']} "
+                      f"({rep['method']})")
         for ident in rep["identities"]:
             console.print(f"  identity {ident['certificate']}.{ident['name']} ({ident['kind']}): sound {ident['sound']}  "
                           f"residual_max {ident['residual_max']}  gram_min_eig {ident['gram_min_eig']}  "
@@ -141,7 +155,7 @@ def check(result_file: Path = typer.Argument(..., help="result.json written by v
                       f"({time.perf_counter() - t0:.2f}s)")
         if out is not None:
             out.parent.mkdir(parents=True, exist_ok=True)
-            out.write_text(json.dumps(to_jsonable(rep), indent=2) + "\n", encoding="utf-8")
+            out.write_text(json.dumps(_plain(rep), indent=2) + "\n", encoding="utf-8")
             console.print(f"  wrote {out}")
         raise typer.Exit(0 if ok else 1)
     except typer.Exit:

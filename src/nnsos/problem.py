@@ -12,12 +12,13 @@ import numpy as np
 from nnsos.analysis.global_stability import GlobalOptions, verify_global
 from nnsos.analysis.local_two_step import LocalOptions, verify_local
 from nnsos.analysis.result import AnalysisResult
+from nnsos.analysis.sequential import SequentialOptions, verify_sequential
 from nnsos.errors import InputError
 from nnsos.models.loop import NeuralLoop
 from nnsos.models.semialgebraic import build_loop_sets
 from nnsos.poly.polynomial import Polynomial
 
-METHODS = ("global", "local", "local-sdp-only", "reduced")
+METHODS = ("global", "local", "local-sdp-only", "reduced", "sequential")
 
 
 @dataclass
@@ -57,7 +58,7 @@ class Problem:
 
 
 def run_method(problem: Problem, method: str | None = None, solver: str = "clarabel",
-               solver_options: dict | None = None) -> AnalysisResult:
+               solver_options: dict | None = None, progress=None) -> AnalysisResult:
     """Run one analysis method on a problem."""
     method = method or problem.method
     if method not in METHODS:
@@ -67,6 +68,9 @@ def run_method(problem: Problem, method: str | None = None, solver: str = "clara
     if method == "global":
         opts = GlobalOptions(**overrides)
         return verify_global(sets, opts, solver, solver_options)
+    if method == "sequential":
+        sopts = SequentialOptions(box=problem.box, **dict(problem.settings.get("sequential", {})))
+        return verify_sequential(sets, sopts, solver, solver_options, progress or (lambda s: None))
     if not problem.region:
         raise InputError(f"method {method!r} needs a region Q (problem entry 'analysis.region')")
     opts = LocalOptions(q=list(problem.region), box=problem.box, **overrides)

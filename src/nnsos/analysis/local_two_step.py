@@ -114,27 +114,40 @@ def build_local_sdp(sets: LoopSets, opts: LocalOptions, reduced: bool = False) -
     return prog, v
 
 
-def build_sublevel_sdp(sets: LoopSets, opts: LocalOptions, vpoly: Polynomial, gamma: float | None = None
-                       ) -> tuple[SOSProgram, AffinePoly | None]:
-    """Step 2 for one ``q_i`` at a time is not needed: all ``q_i`` share ``gamma`` (one SOS identity each).
+def build_sublevel_sdp(sets: LoopSets, opts: LocalOptions, vpoly: Polynomial, gamma: float | None = None,
+                       free_multiplier: bool = False) -> tuple[SOSProgram, AffinePoly | None]:
+    """Step 2, ``eq:SublevelSetCond`` (one identity per ``q_i``, all sharing ``gamma``).
 
-    With ``gamma=None`` (variant ``"fixed"``), ``gamma`` is a decision variable to maximise and
-    ``sigma_gamma = 1``; otherwise ``gamma`` is fixed and ``sigma_gamma`` is SOS (feasibility problem).
+    ``gamma=None``: ``gamma`` is a decision variable to maximise with ``sigma_gamma = 1`` (variant "fixed").
+    Otherwise ``gamma`` is a number and the program a feasibility problem, with ``sigma_gamma = 1`` or, with
+    ``free_multiplier``, ``sigma_gamma`` SOS (variant "bisection").
     """
-    prog = SOSProgram(sets.nz, list(sets.names))
+    state_only = vpoly.nterms == 0 or not np.any(vpoly.exps[:, sets.n:])
+    # V(x) <= gamma => q(x) >= 0 is a statement about x alone when V depends on x alone: then the
+    # network's constraints only add directions that must vanish, so leave them out
+    nv = sets.n if state_only else sets.nz
+    if state_only:
+        vpoly = Polynomial(vpoly.exps[:, : sets.n].copy(), vpoly.coefs.copy(), check=False)
+    g, h = ([], []) if state_only else (list(sets.g), list(sets.h))
+    prog = SOSProgram(nv, list(sets.names[:nv]))
     gam = prog.scalar("gamma") if gamma is None else None
-    target = max(identity_degree(vpoly), opts.multiplier_degree, 2)
+    # degree of the identity from V and q alone: a larger budget only adds multiplier terms whose top-degree
+    # part (sigma_top * q_top) must be SOS on its own, which forces them to zero (singular Gram matrices)
+    target = max(identity_degree(vpoly), max((q.degree for q in opts.q), default=0) + (max((q.degree for q in opts.q), default=0) % 2), 2)
     for i, q in enumerate(opts.q):
-        qz = _embed_state(q, sets.nz)
+        qz = _embed_state(q, nv)
         sq = sos_times(prog, qz, target, no_constant=False, name=f"sigmaQ_q{i}")
         if gam is not None:
             slack = gam - vpoly
-        else:
-            slack = sos_times(prog, Polynomial.constant(sets.nz, gamma) - vpoly, target, no_constant=False,
+        elif free_multiplier:
+            slack = sos_times(prog, Polynomial.constant(nv, gamma) - vpoly, target, no_constant=False,
                               name=f"sigma_gamma{i}")
-        terms = _ineq_terms(prog, list(sets.g), target, f"sigmaQ_g{i}_")
-        terms += [free_times(prog, hk, target, name=f"pQ_h{i}_{k}") for k, hk in enumerate(sets.h)]
-        prog.add_sos(sq - slack - accumulate(terms, prog), monomials(sets.nz, target // 2, 0), f"sublevel{i}")
+        else:
+            slack = AffinePoly.from_poly(gamma - vpoly, prog.ndec)
+        terms = _ineq_terms(prog, g, target, f"sigmaQ_g{i}_")
+        terms += [free_times(prog, hk, target, name=f"pQ_h{i}_{k}") for k, hk in enumerate(h)]
+        identity = sq - slack - accumulate(terms, prog)
+        prog.add_sos(identity, remainder_basis(identity, nv, target, 0), f"sublevel{i}")
     if gam is not None:
         prog.maximize(gam)
     return prog, gam
@@ -144,18 +157,30 @@ def _sublevel(sets: LoopSets, opts: LocalOptions, vpoly: Polynomial, solver: str
               ) -> tuple[float | None, SOSSolution | None, CertificateReport | None, int]:
     """Largest certified ``gamma`` (``None`` if none), its solution and check, and the number of SDPs."""
     if opts.sublevel == "fixed":
+        # the maximiser sits on the boundary (singular Gram matrices, nothing to prove with), so back off
+        # from it and certify a feasibility problem at a slightly smaller gamma
         prog, gam = build_sublevel_sdp(sets, opts, vpoly)
         sol = prog.solve(solver, **sopts)
+        count = 1
         if not sol.ok:
-            return None, sol, None, 1
-        rep = check_certificate(prog, sol.x)
-        return (sol.scalar(gam) if rep.sound else None), sol, rep, 1
+            return None, sol, None, count
+        top = sol.scalar(gam)
+        rep = None
+        for backoff in (1e-4, 1e-3, 1e-2, 5e-2):
+            gamma = top - backoff * max(abs(top), 1e-6)
+            prog, _ = build_sublevel_sdp(sets, opts, vpoly, gamma=gamma)
+            sol2 = prog.solve(solver, **sopts)
+            count += 1
+            rep = check_certificate(prog, sol2.x) if sol2.ok else None
+            if rep is not None and rep.sound:
+                return gamma, sol2, rep, count
+        return None, sol, rep, count
     lo, hi = 0.0, max(1.0, float(np.abs(vpoly.coefs).sum()))
     best = (None, None, None)
     count = 0
     for _ in range(opts.bisection_steps):
         mid = 0.5 * (lo + hi)
-        prog, _ = build_sublevel_sdp(sets, opts, vpoly, gamma=mid)
+        prog, _ = build_sublevel_sdp(sets, opts, vpoly, gamma=mid, free_multiplier=True)
         sol = prog.solve(solver, **sopts)
         count += 1
         rep = check_certificate(prog, sol.x) if sol.ok else None

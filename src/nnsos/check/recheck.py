@@ -206,42 +206,64 @@ def check_identity(con: dict, nvars: int, label: str) -> dict:
         out["sound"], out["reason"] = not problems, "; ".join(problems)
     except _Unsound as exc:
         out["reason"] = str(exc)
-    except (KeyError, TypeError, IndexError, ValueError) as exc:
-        if isinstance(exc, NNSOSError) and not isinstance(exc, InputError):
-            raise InputError(f"result.json: {where}: {exc}") from None
-        if isinstance(exc, InputError):
-            raise
+    except InputError:
+        raise
+    except (KeyError, TypeError, IndexError, ValueError, AttributeError) as exc:
         raise InputError(f"result.json: {where}: malformed entry ({type(exc).__name__}: {exc})") from None
     return out
 
 
 # ------------------------------------------------------------------------------------------- binding
+def _nodes(cert: dict):
+    """Every node of every constraint tree of one certificate (iterative walk)."""
+    stack = [con["expr"] for con in cert["constraints"]]
+    while stack:
+        node = stack.pop()
+        stack.extend(node.get("terms", []) + ([node["term"]] if "term" in node else []))
+        yield node
+
+
 def _binding(data: dict, certs: dict) -> dict:
-    """Is ``data["lyapunov"]`` (and the region) the ``V`` whose Gram block the certificate proves PSD?"""
-    lyap = Polynomial.from_dict(data["lyapunov"])
-    names = list(data["lyapunov"]["vars"])
+    """Is ``data["lyapunov"]`` the ``V`` whose Gram block the certificate proves PSD, and (local results) is
+    the region ``{V <= level}`` within the certified sublevel ``gamma``?
+
+    ``V`` is the Gram leaf named ``P`` (global) or ``V`` (local); ``gamma`` is the scalar ``gamma`` (variant
+    "fixed") or the constant ``c`` of a multiplied ``c - V`` (variant "bisection", block ``sigma_gamma*``).
+    """
+    lyap, names = Polynomial.from_dict(data["lyapunov"]), list(data["lyapunov"]["vars"])
+    tol = 1e-8 * max(1.0, lyap.max_abs_coef())
+    out = {"checked": False, "ok": True, "reason": "no Gram block of V found in the certificate"}
+    gammas: list[float] = []
     for label, cert in certs.items():
-        for con in cert["constraints"]:
-            stack = [con["expr"]]
-            while stack:
-                node = stack.pop()
-                stack.extend(node.get("terms", []) + ([node["term"]] if "term" in node else []))
-                if node.get("op") == "gram" and node["gram"].get("block") in LYAPUNOV_BLOCKS:
-                    cvars = list(cert["vars"])
-                    if not set(names) <= set(cvars):
-                        return {"checked": True, "ok": False, "reason": "lyapunov variables are not certificate variables"}
-                    basis, q = _gram(node["gram"], len(cvars), f"certificate.{label}.V")
-                    v = _gram_poly(basis, q)
-                    idx = [cvars.index(s) for s in names]
-                    err = (v - lyap.embed(len(cvars), idx)).max_abs_coef()
-                    tol = 1e-8 * max(1.0, lyap.max_abs_coef())
-                    ok = err <= tol
-                    if ok and data.get("region") is not None:
-                        reg = Polynomial.from_dict(data["region"])
-                        ok = list(data["region"]["vars"]) == names and (reg - lyap).max_abs_coef() <= tol
-                    return {"checked": True, "ok": bool(ok), "certificate": label, "max_difference": err,
-                            "reason": "" if ok else "the reported lyapunov/region polynomial is not the certified V"}
-    return {"checked": False, "ok": True, "reason": "no Gram block of V found in the certificate"}
+        cvars = list(cert["vars"])
+        if not set(names) <= set(cvars):
+            return {"checked": True, "ok": False, "reason": "lyapunov variables are not certificate variables"}
+        v_emb = lyap.embed(len(cvars), [cvars.index(s) for s in names])
+        for node in _nodes(cert):
+            if node.get("op") == "gram" and node["gram"].get("block") in LYAPUNOV_BLOCKS and not out["checked"]:
+                basis, q = _gram(node["gram"], len(cvars), f"certificate.{label}.V")
+                err = (_gram_poly(basis, q) - v_emb).max_abs_coef()
+                out = {"checked": True, "ok": err <= tol, "certificate": label, "max_difference": err,
+                       "reason": "" if err <= tol else "the reported lyapunov polynomial is not the certified V"}
+            elif node.get("op") == "linear" and node.get("vars") == ["gamma"]:
+                gammas.append(float(np.dot(_floats(node["scale"], "gamma"), _floats(node["values"], "gamma"))))
+            elif node.get("op") == "mul" and str(node["term"].get("gram", {}).get("block", "")).startswith("sigma_gamma"):
+                c = _poly(node["poly"], "sigma_gamma") + v_emb
+                if c.nterms <= 1 and (c.nterms == 0 or not c.exps.any()):
+                    gammas.append(c.coefficient([0] * c.nvars))
+                else:
+                    gammas.append(-np.inf)  # the sublevel identity is about another polynomial
+    if data.get("region") is not None:
+        reg, level = Polynomial.from_dict(data["region"]), float(data["region"]["level"])
+        gamma = min(gammas) if gammas else None
+        out["gamma"] = gamma
+        if list(data["region"]["vars"]) != names or (reg - lyap).max_abs_coef() > tol:
+            out.update(ok=False, reason="the reported region is not a sublevel set of the certified V")
+        elif gamma is None:
+            out["reason"] = (out["reason"] + "; " if out["reason"] else "") + "certified gamma not found"
+        elif not level <= gamma + 1e-9 * max(1.0, abs(gamma)):
+            out.update(ok=False, reason=f"the region level {level:.6g} exceeds the certified gamma {gamma:.6g}")
+    return out
 
 
 # ------------------------------------------------------------------------------------------- falsification
@@ -272,14 +294,11 @@ def falsify(loop, v: Polynomial, points: np.ndarray, starts: int = 20, inside: C
 
     Parameters
     ----------
-    loop
-        The numeric closed loop (``loop.step``).
-    v
-        Claimed Lyapunov function in the state.
-    points
-        Dense samples of the claimed region.
-    starts
-        Number of worst samples (by the scale-free margin) to start a local minimisation from.
+    loop, v
+        The numeric closed loop (``loop.step``) and the claimed Lyapunov function in the state.
+    points, starts
+        Dense samples of the claimed region; how many of the worst (by the scale-free margin) start a
+        local minimisation.
     inside, region, level
         For local results: membership test and the region ``{region <= level}`` (must be invariant).
 
@@ -301,16 +320,12 @@ def falsify(loop, v: Polynomial, points: np.ndarray, starts: int = 20, inside: C
             return 1e10
         return min(val, 1e10)
 
-    ends = []
-    for i in np.argsort(m2)[:starts]:
-        if np.isfinite(m2[i]):
-            res = minimize(objective, points[i], method="Nelder-Mead",
-                           options={"maxiter": 200 * points.shape[1], "maxfev": 300 * points.shape[1],
-                                    "xatol": 1e-12, "fatol": 1e-15})
-            ends.append(res.x)
-    e1, e2 = _margins(loop, v, np.array(ends), inside, region, level) if ends else (np.zeros(0), np.zeros(0))
-    all1, all2 = np.concatenate([m1, e1]), np.concatenate([m2, e2])
-    pts = np.vstack([points] + ([np.array(ends)] if ends else []))
+    n = points.shape[1]
+    ends = [minimize(objective, points[i], method="Nelder-Mead", options={
+        "maxiter": 200 * n, "maxfev": 300 * n, "xatol": 1e-12, "fatol": 1e-15}).x
+        for i in np.argsort(m2)[:starts] if np.isfinite(m2[i])]
+    pts = np.vstack([points, np.reshape(ends, (-1, n))])
+    all1, all2 = _margins(loop, v, pts, inside, region, level)
     w = int(np.argmin(all1))
     return {"samples": int(points.shape[0]), "starts": len(ends), "worst_margin": float(all1[w]),
             "worst_point": pts[w].tolist(), "worst_relative_margin": float(all2.min()),
@@ -342,6 +357,28 @@ def _certificates(data: dict) -> dict:
     return certs
 
 
+def _initial_states(problem, region: Polynomial | None, level: float, samples: int, seed: int):
+    """Simulation starts, falsification samples and membership test of the claim (global or region)."""
+    from nnsos.check.simulation import sample_global, sample_region
+
+    n = problem.loop.n
+    if region is None:
+        dense = sample_global(n, samples // 2, seed=seed + 1)
+        if problem.box is not None:
+            lo, hi = (np.asarray(b, dtype=float) for b in problem.box)
+            rng = np.random.default_rng(seed + 2)
+            dense = np.vstack([dense, rng.uniform(lo, hi, size=(samples - dense.shape[0], n))])
+        return sample_global(n, samples, seed=seed), dense, None
+    if problem.box is None:
+        raise _Unsound("the problem has no box to sample the claimed region in")
+    lo, hi = (np.asarray(b, dtype=float) for b in problem.box)
+    inside = lambda x: region(x) <= level  # noqa: E731
+    x0, dense = (sample_region(inside, lo, hi, samples, seed=s) for s in (seed, seed + 1))
+    if x0.shape[0] == 0:
+        raise _Unsound("no sample of the claimed region found in the problem's box")
+    return x0, dense, inside
+
+
 def recheck(data: dict, samples: int = 20_000, seed: int = 20_251_212, starts: int = 20) -> dict:
     """Re-check a loaded ``result.json`` from scratch (see the module docstring).
 
@@ -368,7 +405,7 @@ def recheck(data: dict, samples: int = 20_000, seed: int = 20_251_212, starts: i
     InputError
         ``data`` is not a result, its certificate is malformed, or its source cannot be rebuilt.
     """
-    from nnsos.check.simulation import check_trajectories, sample_global, sample_region
+    from nnsos.check.simulation import check_trajectories
 
     if not isinstance(data, dict) or not isinstance(data.get("verdict"), str):
         raise InputError("result.json: expected a mapping with a 'verdict' entry")
@@ -386,10 +423,12 @@ def recheck(data: dict, samples: int = 20_000, seed: int = 20_251_212, starts: i
         region = Polynomial.from_dict(data["region"]) if local else None
         level = float(data["region"]["level"]) if local else 0.0
         out["binding"] = _binding(data, certs)
-    except (KeyError, TypeError, ValueError) as exc:
+    except _Unsound as exc:
+        out["binding"] = {"checked": True, "ok": False, "reason": f"cannot bind V to the certificate: {exc}"}
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise InputError(f"result.json: malformed lyapunov/region entry ({type(exc).__name__}: {exc})") from None
     problem = _rebuild(data.get("source"))
-    loop, n = problem.loop, problem.loop.n
+    loop = problem.loop
     reasons = []
     if not out["sound"]:
         bad = [f"{i['certificate']}.{i['name']}: {i['reason']}" for i in out["identities"] if not i["sound"]]
@@ -400,23 +439,10 @@ def recheck(data: dict, samples: int = 20_000, seed: int = 20_251_212, starts: i
         reasons.append(f"lyapunov variables {data['lyapunov']['vars']} are not the problem's states {loop.state_names}")
         return {**out, "verdict": "rejected", "reason": "; ".join(reasons)}
     steps = int(problem.settings.get("local" if local else "global", {}).get("steps", 30 if local else 10))
-    inside = None
-    if local:
-        if problem.box is None:
-            return {**out, "verdict": "rejected", "reason": "; ".join(reasons + ["the problem has no box to sample"])}
-        lo, hi = (np.asarray(b, dtype=float) for b in problem.box)
-        inside = lambda x: region(x) <= level  # noqa: E731
-        x0 = sample_region(inside, lo, hi, samples, seed=seed)
-        dense = sample_region(inside, lo, hi, samples, seed=seed + 1)
-        if x0.shape[0] == 0:
-            return {**out, "verdict": "rejected", "reason": "; ".join(reasons + ["no sample of the region in the box"])}
-    else:
-        x0 = sample_global(n, samples, seed=seed)
-        dense = sample_global(n, samples // 2, seed=seed + 1)
-        if problem.box is not None:
-            rng = np.random.default_rng(seed + 2)
-            lo, hi = (np.asarray(b, dtype=float) for b in problem.box)
-            dense = np.vstack([dense, rng.uniform(lo, hi, size=(samples - dense.shape[0], n))])
+    try:
+        x0, dense, inside = _initial_states(problem, region, level, samples, seed)
+    except _Unsound as exc:
+        return {**out, "verdict": "rejected", "reason": "; ".join(reasons + [str(exc)])}
     sim = check_trajectories(loop, v, x0, steps, inside).to_dict()
     out["simulation"] = {**sim, "seed": seed}
     out["falsification"] = falsify(loop, v, dense, starts, inside, region, level)
@@ -432,18 +458,3 @@ def recheck(data: dict, samples: int = 20_000, seed: int = 20_251_212, starts: i
             "reason": (f"all {len(out['identities'])} identities proven independently, V matches the certificate"
                        f"{'' if out['binding']['checked'] else ' (not checked)'}, re-simulation ({sim['n_samples']} "
                        f"samples) and falsification (worst margin {fal['worst_margin']:.3g}) clean")}
-
-
-def to_jsonable(obj):
-    """Plain JSON types (non-finite floats as strings), for ``nnsos check --out``."""
-    if isinstance(obj, dict):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple, np.ndarray)):
-        return [to_jsonable(v) for v in obj]
-    if isinstance(obj, (bool, np.bool_)):
-        return bool(obj)
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        return float(obj) if np.isfinite(obj) else str(float(obj))
-    return obj

@@ -24,7 +24,28 @@ def _counterexample() -> Problem:
                    description="paper Example 1: x+ = 2x over Q = {x^2 <= 1/4}; must never be certified")
 
 
-EXAMPLES: dict[str, Callable[[], Problem]] = {"msd": _msd, "counterexample": _counterexample}
+def _sat1d() -> Problem:
+    from nnsos.examples import saturated
+    from nnsos.poly.polynomial import Polynomial
+
+    (x,) = Polynomial.variables(1)
+    return Problem("sat1d", saturated.sat1d(), "sequential", region=[2.25 - x * x],
+                   box=(np.array([-3.0]), np.array([3.0])), settings={"local": {"lyapunov_degree": 4}},
+                   description="x+ = 1.5x - sat(x): locally, not globally stable; region of attraction (-2, 2)")
+
+
+def _sat_lqr() -> Problem:
+    from nnsos.examples import saturated
+    from nnsos.poly.polynomial import Polynomial
+
+    x1, x2 = Polynomial.variables(2)
+    return Problem("sat_lqr", saturated.sat_lqr(), "sequential", region=[1.0 - x1 * x1 / 4.0 - x2 * x2],
+                   box=(np.array([-4.0, -2.0]), np.array([4.0, 2.0])), settings={"local": {"lyapunov_degree": 2, "multiplier_degree": 4}},
+                   description="paper's saturated unstable plant with its LQR gain: local stability only")
+
+
+EXAMPLES: dict[str, Callable[[], Problem]] = {"msd": _msd, "counterexample": _counterexample, "sat1d": _sat1d,
+                                              "sat_lqr": _sat_lqr}
 
 
 def get_example(name: str) -> Problem:

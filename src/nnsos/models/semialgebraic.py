@@ -77,6 +77,13 @@ class LoopSets:
         z = np.hstack(cols)
         return z - np.concatenate([np.zeros(self.n), self.lambda0])
 
+    def evaluator(self, p: Polynomial, names: list[str]):
+        """``x -> p(x, lambda(x))`` for a polynomial in original coordinates (as :meth:`unshift` returns)."""
+        if len(names) == self.n:
+            return p
+        shift = np.concatenate([np.zeros(self.n), self.lambda0])
+        return lambda x: p(self.lift(x) + shift)
+
     def unshift(self, p: Polynomial) -> tuple[Polynomial, list[str]]:
         """A polynomial in ``dz`` in the problem's original coordinates, with its variable names.
 

@@ -3,6 +3,7 @@ the counterexample's figure (``fig:CounterexampleLASLyapunovDecrease``). All sav
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Callable
 
 import matplotlib
 
@@ -14,18 +15,22 @@ from nnsos.models.activations import SoftplusApprox, TanhApprox  # noqa: E402
 from nnsos.models.loop import NeuralLoop  # noqa: E402
 from nnsos.poly.polynomial import Polynomial  # noqa: E402
 
+StateFn = Callable[[np.ndarray], np.ndarray]
+
 
 def _grid(lo: np.ndarray, hi: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     g1, g2 = np.meshgrid(np.linspace(lo[0], hi[0], k), np.linspace(lo[1], hi[1], k))
     return g1, g2, np.column_stack([g1.ravel(), g2.ravel()])
 
 
-def phase_portrait(loop: NeuralLoop, lo: np.ndarray, hi: np.ndarray, path: Path, lyapunov: Polynomial | None = None,
-                   regions: list[tuple[Polynomial, float, str]] | None = None, title: str = "",
+def phase_portrait(loop: NeuralLoop, lo: np.ndarray, hi: np.ndarray, path: Path, lyapunov: StateFn | None = None,
+                   regions: list[tuple[StateFn, float, str]] | None = None, title: str = "",
                    extra_curves: list[tuple[np.ndarray, str]] | None = None) -> Path:
     """Phase portrait of a 2-state loop (step directions and trajectories), level sets of ``V``, regions.
 
-    ``regions`` holds ``(p, level, label)`` for sets ``{p <= level}``; ``extra_curves`` closed polylines.
+    ``lyapunov`` and the region functions map a batch of states to values (a polynomial in the state, or
+    ``x -> p(x, lambda(x))`` through the forward pass); ``regions`` holds ``(p, level, label)`` for sets
+    ``{p <= level}``; ``extra_curves`` closed polylines (e.g. the MPC's feasible set).
     """
     fig, ax = plt.subplots(figsize=(6.4, 5.2))
     g1, g2, pts = _grid(lo, hi, 25)

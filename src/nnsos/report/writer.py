@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 
 from nnsos.analysis.result import AnalysisResult
+from nnsos.poly.polynomial import Polynomial
 from nnsos.problem import Problem
 from nnsos.report import plots
 
@@ -47,12 +48,20 @@ def make_figures(result: AnalysisResult, problem: Problem, out: Path) -> list[Pa
     figs: list[Path] = []
     lo, hi = problem.plot_box()
     if problem.loop.n == 2:
+        from nnsos.models.semialgebraic import build_loop_sets
+
+        sets = build_loop_sets(problem.loop)
+        lyap = sets.evaluator(result.lyapunov, result.lyapunov_vars) if result.lyapunov is not None else None
         regions = []
-        if result.region is not None:
-            regions.append((result.region, result.region_level, "certified region"))
-        for i, q in enumerate(problem.region):
-            regions.append((-q, 0.0, f"Q (q{i} >= 0)"))
-        figs.append(plots.phase_portrait(problem.loop, lo, hi, out / "phase_portrait.png", result.lyapunov, regions,
+        seq = result.extra.get("sequential", {}).get("regions", [])
+        for rec in seq:
+            regions.append((Polynomial.from_dict(rec["sigma_q_A"]), rec["alpha_A"], f"Q^A after iteration {rec['iteration']}"))
+        if result.region is not None and not seq:
+            regions.append((sets.evaluator(result.region, result.region_vars), result.region_level, "certified region"))
+        if result.method in ("local", "local-sdp-only", "reduced"):
+            for i, q in enumerate(problem.region):
+                regions.append((-q, 0.0, f"Q (q{i} >= 0)"))
+        figs.append(plots.phase_portrait(problem.loop, lo, hi, out / "phase_portrait.png", lyap, regions,
                                          title=f"{problem.name}: {result.verdict} ({result.method})"))
     if problem.name == "msd":
         figs.append(plots.activation_comparison(out / "activations.png"))

@@ -51,7 +51,7 @@ def feasible_set_cached(mpc: TubeMPC, tube_kwargs: dict, cache: str | os.PathLik
 
 
 def build_mpc_network(cache_dir: str | os.PathLike | None = None, epochs: int = 2000, samples_grid: int = 250,
-                      seed: int = 0) -> dict:
+                      seed: int = 0, **train_kwargs) -> dict:
     """Run (or load) every stage of the MPC imitation and return the adjusted network.
 
     Parameters
@@ -64,6 +64,8 @@ def build_mpc_network(cache_dir: str | os.PathLike | None = None, epochs: int = 
         Points per axis of the sample lattice (250 gives the paper's 62,500 samples).
     seed
         Seed of the data shuffle and of the training.
+    **train_kwargs
+        Further :class:`~nnsos.examples.mpc.train.TrainSettings` fields (``batch_size``, ``lr``, ``hidden``).
 
     Returns
     -------
@@ -88,7 +90,7 @@ def build_mpc_network(cache_dir: str | os.PathLike | None = None, epochs: int = 
     data = load_or_generate(dset, cache_dir, mpc)
     timings["data"], loaded["data"] = data.seconds, data.loaded
     t0 = time.perf_counter()
-    net = train(data, TrainSettings(epochs=epochs, seed=seed), cache_dir)
+    net = train(data, TrainSettings(epochs=epochs, seed=seed, **train_kwargs), cache_dir)
     timings["train"] = net.seconds if not net.loaded else time.perf_counter() - t0
     loaded["train"] = net.loaded
     weights, lp = remove_offset(net.weights)

@@ -1,0 +1,237 @@
+"""Algorithm 1 (``alg:AlternatingLocalStability``): sequential local stability analysis.
+
+Initialise from the linearisation: ``P - A_lin^T P A_lin = I``, ``sigma_q = x^T P x``, small ``alpha_0``. Then
+alternate the line searches of problem A (``sigma_q`` fixed, grow ``alpha``) and problem B (A's
+``q``-multipliers fixed, ``sigma_q`` free, grow ``alpha``) until the relative change of ``alpha^B`` falls below
+``rel_tol`` or ``max_iter`` iterations. A step counts as feasible only when the solver returned a point **and**
+the independent certificate check proved every identity of it, so each recorded region is certified on its
+own (Theorem ``thm:ValidityOptimProblemInvariantLocalAsymptoticStability``), and by construction the regions
+never shrink (checked on samples as well).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+import scipy.linalg as la
+
+from nnsos.analysis.result import AnalysisResult
+from nnsos.analysis.sequential_sdp import SequentialSDP, build_sequential_sdp
+from nnsos.check.certificate import CertificateReport, check_certificate
+from nnsos.check.simulation import check_trajectories, sample_region
+from nnsos.models.semialgebraic import LoopSets
+from nnsos.poly.polynomial import Polynomial
+from nnsos.sos.solution import SOSSolution
+
+
+@dataclass
+class SequentialOptions:
+    """Settings of Algorithm 1 (paper defaults: ``alpha_0 = 0.1``, ``Delta alpha_LS = 1``, 0.1 %, 15 iterations)."""
+
+    alpha0: float = 0.1
+    delta_alpha: float = 1.0
+    rel_tol: float = 1e-3
+    max_iter: int = 15
+    lyapunov_degree: int = 2
+    sigma_q: str = "quadratic"
+    box: tuple[np.ndarray, np.ndarray] | None = None
+    samples: int = 10_000
+    steps: int = 30
+    seed: int = 0
+
+
+@dataclass
+class Step:
+    """One certified SDP of the sequence."""
+
+    problem: str
+    alpha: float
+    sdp: SequentialSDP
+    solution: SOSSolution
+    report: CertificateReport
+
+    def value(self, expr) -> Polynomial:
+        """A handle's value: fixed polynomials pass through, affine ones are evaluated at the solution."""
+        return expr if isinstance(expr, Polynomial) else self.solution.value(expr)
+
+    def sigma_q(self) -> Polynomial:
+        """``sigma_q`` of this step as a polynomial."""
+        return self.value(self.sdp.sigma_q)
+
+
+@dataclass
+class Trace:
+    """History for reports and plots."""
+
+    iterations: list[dict] = field(default_factory=list)
+    sdps: int = 0
+    statuses: dict = field(default_factory=dict)
+
+
+ProgressFn = Callable[[str], None]
+
+
+def _attempt(sets: LoopSets, alpha: float, opts: SequentialOptions, kind: str, trace: Trace, solver: str,
+             sopts: dict, **kw) -> Step | None:
+    """Build and solve one SDP; a :class:`Step` only if the certificate check proves it."""
+    sdp = build_sequential_sdp(sets, alpha, opts.lyapunov_degree, sigma_q_kind=opts.sigma_q, **kw)
+    sol = sdp.program.solve(solver, **sopts)
+    trace.sdps += 1
+    key = sol.status.value
+    rep = check_certificate(sdp.program, sol.x) if sol.ok else None
+    if rep is not None and not rep.sound:
+        key += "/unsound"
+    trace.statuses[key] = trace.statuses.get(key, 0) + 1
+    return Step(kind, alpha, sdp, sol, rep) if rep is not None and rep.sound else None
+
+
+def line_search(feasible: Callable[[float], Step | None], lo: float, width: float, rel_tol: float,
+                best: Step | None, progress: ProgressFn, label: str) -> Step | None:
+    """Bisection on ``[lo, lo + width]`` with ``lo`` known feasible (``best``); tries ``lo + width`` first."""
+    hi = lo + width
+    step = feasible(hi)
+    progress(f"{label}: alpha {hi:.5g} {'feasible' if step else 'infeasible'}")
+    if step is not None:
+        return step
+    while (hi - lo) > rel_tol * max(lo, 1e-12):
+        mid = 0.5 * (lo + hi)
+        step = feasible(mid)
+        progress(f"{label}: alpha {mid:.5g} {'feasible' if step else 'infeasible'}")
+        if step is not None:
+            lo, best = mid, step
+        else:
+            hi = mid
+    return best
+
+
+def initial_sigma_q(sets: LoopSets) -> tuple[Polynomial | None, str]:
+    """``x^T P x`` with ``P - A_lin^T P A_lin = I``; ``None`` with a reason if ``A_lin`` is not Schur."""
+    a = sets.loop.linearization()
+    rho = float(max(abs(np.linalg.eigvals(a)))) if a.size else 0.0
+    if rho >= 1.0:
+        return None, f"the linearisation at the origin has spectral radius {rho:.4g} >= 1: no initial solution"
+    p = la.solve_discrete_lyapunov(a.T, np.eye(a.shape[0]))
+    p = 0.5 * (p + p.T)
+    zv = Polynomial.variables(sets.nz)
+    sq = Polynomial.zero(sets.nz)
+    for i in range(sets.n):
+        for j in range(sets.n):
+            sq = sq + zv[i] * zv[j] * float(p[i, j])
+    return sq, f"A_lin spectral radius {rho:.4g}"
+
+
+def algorithm1(sets: LoopSets, opts: SequentialOptions, solver: str = "clarabel", sopts: dict | None = None,
+               progress: ProgressFn = lambda s: None) -> tuple[Step | None, Trace, str]:
+    """Run Algorithm 1; returns the last certified step (or ``None``), the trace and a message."""
+    sopts = sopts or {}
+    trace = Trace()
+    sq, msg = initial_sigma_q(sets)
+    if sq is None:
+        return None, trace, msg
+    alpha = opts.alpha0
+    first = None
+    for _ in range(8):  # back off alpha_0 until problem A is feasible (the Algorithm's ENSURE clause)
+        first = _attempt(sets, alpha, opts, "A", trace, solver, sopts, sigma_q=sq)
+        if first is not None:
+            break
+        alpha *= 0.25
+    if first is None:
+        return None, trace, f"problem A infeasible for sigma_q = x^T P x down to alpha = {alpha * 4:.3g}"
+    best = first
+    alpha_b = alpha
+    t0 = time.perf_counter()
+    for it in range(1, opts.max_iter + 1):
+        sq_fixed = best.sigma_q()
+        step_a = line_search(lambda a: _attempt(sets, a, opts, "A", trace, solver, sopts, sigma_q=sq_fixed),
+                             alpha_b, opts.delta_alpha, opts.rel_tol, best, progress, f"iter {it} A")
+        fixed = (step_a.value(step_a.sdp.m_V), step_a.value(step_a.sdp.m_Q))
+        prev = (step_a.sigma_q(), step_a.alpha)
+        step_b = line_search(lambda a: _attempt(sets, a, opts, "B", trace, solver, sopts, fixed=fixed, previous=prev),
+                             step_a.alpha, opts.delta_alpha, opts.rel_tol, None, progress, f"iter {it} B")
+        if step_b is None:  # B at exactly alpha^A is feasible in exact arithmetic (sigma_q = sigma_q^A)
+            step_b = _attempt(sets, step_a.alpha, opts, "B", trace, solver, sopts, fixed=fixed, previous=prev)
+        new = step_b or step_a
+        rec = {"iteration": it, "alpha_A": step_a.alpha, "alpha_B": step_b.alpha if step_b else None,
+               "sigma_q_A": step_a.sigma_q(), "sigma_q_B": step_b.sigma_q() if step_b else None,
+               "sdps_so_far": trace.sdps, "elapsed_s": time.perf_counter() - t0,
+               "sdp_sizes": new.sdp.program.sizes()}
+        trace.iterations.append(rec)
+        progress(f"iter {it}: alpha_A {step_a.alpha:.5g}, alpha_B {rec['alpha_B'] if step_b else 'failed'}, "
+                 f"{trace.sdps} SDPs, {rec['elapsed_s']:.1f}s")
+        change = (new.alpha - alpha_b) / max(alpha_b, 1e-12)
+        best, alpha_b = new, new.alpha
+        if step_b is None or change < opts.rel_tol:
+            break
+    return best, trace, f"{len(trace.iterations)} iterations, {trace.sdps} SDPs"
+
+
+def regions_nested(sets: LoopSets, trace: Trace, box: tuple[np.ndarray, np.ndarray], count: int = 20_000,
+                   seed: int = 0) -> int:
+    """Number of sample points in an earlier region that a later region misses (0: non-decreasing)."""
+    rng = np.random.default_rng(seed)
+    lo, hi = (np.asarray(b, dtype=float) for b in box)
+    pts = np.hstack([rng.uniform(lo, hi, size=(count, sets.n)), np.zeros((count, sets.nz - sets.n))])
+    regions = []
+    for rec in trace.iterations:
+        regions.append((rec["sigma_q_A"], rec["alpha_A"]))
+        if rec["sigma_q_B"] is not None:
+            regions.append((rec["sigma_q_B"], rec["alpha_B"]))
+    bad = 0
+    for (s1, a1), (s2, a2) in zip(regions, regions[1:]):
+        in1 = s1(pts) <= a1 * (1 - 1e-9)
+        bad += int(np.sum(in1 & (s2(pts) > a2)))
+    return bad
+
+
+def verify_sequential(sets: LoopSets, opts: SequentialOptions, solver: str = "clarabel", sopts: dict | None = None,
+                      progress: ProgressFn = lambda s: None) -> AnalysisResult:
+    """Algorithm 1 end to end: the last certified region ``{x : sigma_q(x) <= alpha}``, checked and simulated."""
+    from nnsos.analysis.result import decide
+
+    t0 = time.perf_counter()
+    best, trace, msg = algorithm1(sets, opts, solver, sopts, progress)
+    t1 = time.perf_counter()
+    extra = {"sequential": {"message": msg, "sdps": trace.sdps, "statuses": trace.statuses,
+                            "iterations": [{k: (v if not isinstance(v, Polynomial) else None) for k, v in rec.items()
+                                            if not k.startswith("sigma_q")} for rec in trace.iterations]}}
+    if best is None:
+        return AnalysisResult("not_certified", msg, "sequential", solver, "none", {"sound": False,
+                              "residual_max": None, "gram_min_eig": None, "simulation_violations": None},
+                              {"build_s": 0.0, "solve_s": t1 - t0, "check_s": 0.0, "total_s": t1 - t0}, {}, extra=extra)
+    sq, alpha = best.sigma_q(), best.alpha
+    vpoly = best.value(best.sdp.V)
+    sim, reason = None, ""
+    if opts.box is None:
+        reason = "no sampling box given for the simulation check (problem 'box')"
+    else:
+        lo, hi = (np.asarray(b, dtype=float) for b in opts.box)
+        sq_x, _ = sets.unshift(sq)
+        v_x, _ = sets.unshift(vpoly)
+        inside = lambda x: sq_x(x) <= alpha  # noqa: E731
+        x0 = sample_region(inside, lo, hi, opts.samples, seed=opts.seed)
+        sim = check_trajectories(sets.loop, v_x, x0, opts.steps, inside) if x0.shape[0] else None
+        if sim is None:
+            reason = "no sample of the certified region found inside the box"
+        extra["sequential"]["regions_shrunk_points"] = regions_nested(sets, trace, (lo, hi))
+    t2 = time.perf_counter()
+    verdict, why = decide(best.solution, best.report, sim.violations if sim else None, "LAS", reason)
+    checks = {"residual_max": best.report.residual_max, "gram_min_eig": best.report.gram_min_eig,
+              "sound": best.report.sound, "simulation_violations": sim.violations if sim else None,
+              "certificate": best.report.to_dict(), "simulation": sim.to_dict() if sim else None}
+    result = AnalysisResult(verdict, why if verdict != "LAS" else f"Algorithm 1 ({msg}): " + why, "sequential", solver,
+                            best.solution.status.value, checks,
+                            {"build_s": 0.0, "solve_s": t1 - t0, "check_s": t2 - t1, "total_s": t2 - t0},
+                            best.sdp.program.sizes(), extra=extra,
+                            certificates=[("sequential", best.sdp.program, best.solution.x)])
+    if result.certified:
+        result.lyapunov, result.lyapunov_vars = sets.unshift(vpoly)
+        result.region, result.region_vars = sets.unshift(sq)
+        result.region_level = alpha
+        extra["sequential"]["regions"] = [
+            {"iteration": rec["iteration"], "alpha_A": rec["alpha_A"], "alpha_B": rec["alpha_B"],
+             "sigma_q_A": sets.unshift(rec["sigma_q_A"])[0].to_dict(list(sets.loop.state_names)),
+             "sigma_q_B": sets.unshift(rec["sigma_q_B"])[0].to_dict(list(sets.loop.state_names))
+             if rec["sigma_q_B"] is not None else None} for rec in trace.iterations]
+    return result

@@ -1,0 +1,114 @@
+"""The SDPs of the sequential invariant-set method: problem A and problem B (paper section ``sec:BarrierFunc``).
+
+Both are instances of ``eq:OptimProblemFormulationInvariantLocalAsymptoticStability`` with
+``q(x) = alpha - sigma_q(x)`` (``eq:qDefOptimization``) and a fixed ``alpha`` (the line search varies it):
+
+* decrease on ``Q`` (``eq:LocalLyapunovDecreaseCond``)::
+
+      V(x) - V(x+) - ||x||^2 - sum_i sigma_i(x) g_i - m_V(x) q(x) - sum_j p_j h_j   is SOS,
+
+  with ``m_V = sum_{i in I_0} tau_i g_i + x^T S x`` (the products ``g_i q`` that make the region large, and
+  a ``q``-multiplier vanishing at the equilibrium, where the condition is tight);
+* invariance of ``Q`` (``eq:BarrierCond`` with ``k = 0``)::
+
+      q(x+) - m_Q(x) q(x) - sum_i mu_i(x) g_i - sum_j r_j h_j   is SOS,   m_Q SOS;
+
+* problem **A** (``eq:SDPFormulationInvariantLocalAsymptoticStabilityProbA``): ``sigma_q`` fixed, the
+  multipliers ``m_V, m_Q`` free; problem **B** (``eq:SDPFormulationInvariantLocalAsymptoticStabilityProbB``):
+  ``m_V, m_Q`` fixed to A's values, ``sigma_q`` free (SOS without constant, so ``sigma_q(0) = 0``) and
+  ``eq:InvariantLocalAsymptoticStabilityQbSupersetConstraint``: ``sigma_q^A - sigma_q - c (alpha^A -
+  sigma_q^A)`` SOS with ``c >= 0`` (so ``Q^A`` is contained in ``Q^B``).
+
+``V`` and ``sigma_q`` depend on the state only, so no successor lifting variables are needed.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from nnsos.analysis.multipliers import accumulate, free_times, identity_degree, sos_times
+from nnsos.models.semialgebraic import LoopSets
+from nnsos.poly.affine import AffinePoly
+from nnsos.poly.basis import monomials, newton_prune
+from nnsos.poly.polynomial import Polynomial
+from nnsos.sos.program import SOSProgram
+
+
+@dataclass
+class SequentialSDP:
+    """A built problem A or B with handles to the pieces Algorithm 1 passes on."""
+
+    program: SOSProgram
+    V: AffinePoly
+    sigma_q: AffinePoly | Polynomial
+    m_V: AffinePoly | Polynomial
+    m_Q: AffinePoly | Polynomial
+
+
+def sigma_q_basis(nz: int, n: int, kind: str) -> np.ndarray:
+    """Basis of ``sigma_q``: ``"quadratic"`` ``[x]``, ``"quartic"`` ``[x, x^2]``, ``"quartic_sparse"`` ``[x, x1^2]``."""
+    lin = monomials(nz, 1, 1, range(n))
+    if kind == "quadratic":
+        return lin
+    if kind == "quartic":
+        return np.vstack([lin, monomials(nz, 2, 2, range(n))])
+    if kind == "quartic_sparse":
+        sq = np.zeros((1, nz), dtype=np.int64)
+        sq[0, 0] = 2
+        return np.vstack([lin, sq])
+    raise ValueError(f"sigma_q basis: expected 'quadratic', 'quartic' or 'quartic_sparse', got {kind!r}")
+
+
+def _remainder(prog: SOSProgram, identity: AffinePoly, target: int, name: str) -> None:
+    """Remainder SOS block on the monomials of half the identity's Newton polytope."""
+    basis = newton_prune(monomials(prog.nvars, target // 2, 0), identity.exps)
+    prog.add_sos(identity, basis, name)
+
+
+def build_sequential_sdp(sets: LoopSets, alpha: float, lyapunov_degree: int, *, sigma_q: Polynomial | None = None,
+                         fixed: tuple[Polynomial, Polynomial] | None = None, sigma_q_kind: str = "quadratic",
+                         previous: tuple[Polynomial, float] | None = None) -> SequentialSDP:
+    """Problem A (``sigma_q`` given, ``fixed`` None) or problem B (``fixed = (m_V, m_Q)``, ``previous =
+    (sigma_q^A, alpha^A)``) at level ``alpha``."""
+    nz, n = sets.nz, sets.n
+    prog = SOSProgram(nz, list(sets.names))
+    zv = Polynomial.variables(nz)
+    state = range(n)
+    v, _ = prog.sos_poly(monomials(nz, lyapunov_degree // 2, 1, state), "V")
+    subs = list(sets.xplus) + zv[n:]
+    if sigma_q is None:
+        sq, _ = prog.sos_poly(sigma_q_basis(nz, n, sigma_q_kind), "sigma_q")
+    else:
+        sq = sigma_q
+    q = alpha - sq
+    q_next = alpha - sq.compose(subs)
+    xsq = sum((zv[i] * zv[i] for i in state), Polynomial.zero(nz))
+    lhs = v - v.compose(subs) - xsq
+    i0 = sets.I0()
+    if fixed is None:
+        taus = [prog.scalar(f"tau_{i}", nonneg=True) * sets.g[i] for i in i0]
+        s_mat, _ = prog.sos_poly(monomials(nz, 1, 1, state), "S")
+        m_v = accumulate(taus + [s_mat], prog)
+        m_q, _ = prog.sos_poly(monomials(nz, 1, 0, state), "m_Q")
+    else:
+        m_v, m_q = fixed
+    dq = (m_v * q) if fixed is None else (q * m_v)
+    target = max(identity_degree(lhs), identity_degree(dq))
+    terms = [dq]
+    terms += [sos_times(prog, gi, target, state, name=f"sigma_g{i}") for i, gi in enumerate(sets.g)]
+    terms += [free_times(prog, hk, target, state, name=f"p_h{k}") for k, hk in enumerate(sets.h)]
+    dec = lhs - accumulate(terms, prog)
+    _remainder(prog, dec, identity_degree(dec), "decrease")
+    bar_lhs = q_next - (m_q * q if fixed is None else q * m_q)
+    tb = identity_degree(bar_lhs)
+    bterms = [sos_times(prog, gi, tb, state, no_constant=False, name=f"mu_g{i}") for i, gi in enumerate(sets.g)]
+    bterms += [free_times(prog, hk, tb, state, name=f"r_h{k}") for k, hk in enumerate(sets.h)]
+    bar = bar_lhs - accumulate(bterms, prog)
+    _remainder(prog, bar, identity_degree(bar), "invariance")
+    if previous is not None:
+        sq_a, alpha_a = previous
+        # the multiplier of alpha^A - sigma_q^A must vanish at 0 (the identity is 0 there): x^T C x
+        contain = sq_a - sq - sos_times(prog, alpha_a - sq_a, sq_a.degree + 2, state, name="c_B")
+        _remainder(prog, contain, identity_degree(contain), "containment")
+    return SequentialSDP(prog, v, sq, m_v, m_q)

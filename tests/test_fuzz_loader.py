@@ -1,0 +1,182 @@
+"""Property-based fuzzing of the problem-file loader: bad input is an ``InputError``, never a crash.
+
+Random mutations of valid problem mappings (the paper's mass-spring-damper file and a small explicit plant):
+dropped keys, wrong types, random strings, wrong-shaped matrices, NaN/inf and huge numbers, extra keys, and
+random or corrupted YAML text. Loading must either succeed or raise :class:`~nnsos.errors.InputError`.
+
+``NNSOS_FUZZ_EXAMPLES`` sets the example count of the default-suite test (100 when unset, well under a
+minute); ``make fuzz`` runs the ``fuzz``-marked test with 10,000 examples.
+"""
+from __future__ import annotations
+
+import copy
+import os
+import random
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from nnsos.errors import InputError
+from nnsos.io.problem_file import load_problem, problem_from_dict
+
+ROOT = Path(__file__).resolve().parents[1]
+MSD = yaml.safe_load((ROOT / "problems" / "msd.yaml").read_text())
+EXPLICIT = {
+    "name": "lin", "states": ["x1", "x2"], "inputs": ["u"],
+    "plant": {"type": "explicit", "dynamics": ["x1 + 0.1*x2", "1.05*x2 + 0.1*u"], "input_saturation": [-1, 1]},
+    "controller": {"layers": [{"W": [[-1.0, -2.0]], "b": [0.0], "activation": "identity"}]},
+    "analysis": {"method": "local", "region": ["1 - x1^2 - x2^2"], "box": [[-2, 2], [-2, 2]]},
+}
+BASES = [MSD, EXPLICIT]
+ENV_EXAMPLES = os.environ.get("NNSOS_FUZZ_EXAMPLES")
+CI_EXAMPLES = int(ENV_EXAMPLES or 100)
+FUZZ_EXAMPLES = int(ENV_EXAMPLES or 10_000)
+FUZZ_SETTINGS = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+
+NUMBERS = st.one_of(
+    st.integers(-5, 5), st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([float("nan"), float("inf"), -float("inf"), 1e308, -1e308, 5e-324, 10**400, -(10**30), 0, 1]))
+TEXT = st.one_of(
+    st.text(max_size=20),
+    st.sampled_from(["", " ", "relu", "identity", "tanh_approx", "softplus_approx", "global", "local", "explicit",
+                     "backward_euler", "x1 +", "x1^-1", "q*qdot", "qdot^3 - 1e308*q", "1/0", "x1**2", "nan", "inf",
+                     "u*u", "(x1", "x1 x2", "__class__", "1e999", "lambda: 0", "-x2", "0"]))
+MATRICES = st.one_of(
+    st.lists(NUMBERS, max_size=4),
+    st.lists(st.lists(NUMBERS, min_size=0, max_size=4), max_size=4),
+    st.lists(st.lists(st.lists(NUMBERS, max_size=2), max_size=2), max_size=2))
+VALUES = st.one_of(st.none(), st.booleans(), NUMBERS, TEXT, MATRICES,
+                   st.lists(TEXT, max_size=3), st.dictionaries(TEXT, st.one_of(NUMBERS, TEXT), max_size=3))
+OPS = ("replace", "delete", "add", "reshape", "wrap")
+
+
+@st.composite
+def mutated(draw) -> object:
+    """A valid base problem with 1-4 random mutations at random places."""
+    doc = copy.deepcopy(draw(st.sampled_from(BASES)))
+    for _ in range(draw(st.integers(1, 4))):
+        holder, key, node = None, None, doc
+        while isinstance(node, (dict, list)) and node and draw(st.integers(0, 3)) > 0:
+            k = draw(st.sampled_from(sorted(node, key=str) if isinstance(node, dict) else range(len(node))))
+            holder, key, node = node, k, node[k]
+        op = draw(st.sampled_from(OPS))
+        if op == "add" and isinstance(node, dict):
+            node[draw(st.one_of(TEXT, st.sampled_from(["W", "b", "activation", "box", "region", "ts"])))] = draw(VALUES)
+        elif op == "add" and isinstance(node, list):
+            node.append(draw(VALUES))
+        elif op == "reshape" and isinstance(node, list) and node:
+            new = [row[:-1] if isinstance(row, list) else [row, row] for row in node]
+            new = draw(st.sampled_from([new, node[:-1], node + node[:1], [node], sum((r if isinstance(r, list)
+                                        else [r] for r in node), [])]))
+            if holder is None:
+                doc = new
+            else:
+                holder[key] = new
+        elif holder is None:
+            doc = draw(VALUES) if op in ("replace", "delete") else [doc]
+        elif op == "delete":
+            del holder[key]
+        elif op == "wrap":
+            holder[key] = draw(st.sampled_from([[node], {"value": node}, str(node)]))
+        else:
+            holder[key] = draw(VALUES)
+    return doc
+
+
+@st.composite
+def yaml_text(draw) -> str:
+    """Random YAML-ish text, or the dump of a (mutated) problem with a random slice replaced."""
+    if draw(st.booleans()):
+        return draw(st.text(alphabet="{}[]:,-#!&*|>'\"\n \t.e+0123456789abqxuWnAB_", max_size=200))
+    text = yaml.safe_dump(draw(mutated()) if draw(st.booleans()) else draw(st.sampled_from(BASES)))
+    i = draw(st.integers(0, len(text)))
+    j = draw(st.integers(i, min(len(text), i + 20)))
+    return text[:i] + draw(st.text(max_size=10)) + text[j:]
+
+
+def assert_clean(load, arg) -> None:
+    """Loading succeeds or raises a non-empty InputError; anything else propagates and fails the test."""
+    try:
+        load(arg)
+    except InputError as exc:
+        assert str(exc).strip(), f"empty InputError message for {arg!r:.200}"
+
+
+@pytest.fixture(scope="module")
+def fuzz_dir(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("fuzz")
+
+
+def _load_text(text: str, where: Path) -> None:
+    path = where / "problem.yaml"
+    path.write_text(text, encoding="utf-8", errors="surrogatepass")
+    assert_clean(load_problem, path)
+
+
+def test_bases_are_valid():
+    for base in BASES:
+        problem_from_dict(copy.deepcopy(base))
+
+
+@settings(max_examples=CI_EXAMPLES, **FUZZ_SETTINGS)
+@given(doc=mutated())
+def test_fuzz_problem_from_dict(doc):
+    assert_clean(problem_from_dict, doc)
+
+
+@settings(max_examples=max(10, CI_EXAMPLES // 2), **FUZZ_SETTINGS)
+@given(text=yaml_text())
+def test_fuzz_load_problem_file(text, fuzz_dir):
+    _load_text(text, fuzz_dir)
+
+
+@pytest.mark.fuzz
+@pytest.mark.skipif(ENV_EXAMPLES is None, reason="set NNSOS_FUZZ_EXAMPLES (make fuzz) for the long fuzz run")
+@settings(max_examples=FUZZ_EXAMPLES, **FUZZ_SETTINGS)
+@given(case=st.one_of(mutated(), yaml_text()))
+def test_fuzz_loader_many(case, fuzz_dir):
+    if isinstance(case, str):
+        _load_text(case, fuzz_dir)
+    else:
+        assert_clean(problem_from_dict, case)
+
+
+def _bad_files(count: int, seed: int = 7) -> list[str]:
+    """Deterministic invalid problem texts (checked to fail loading in-process first)."""
+    rng, out = random.Random(seed), []
+    while len(out) < count:
+        doc = _mutate_plain(rng)
+        try:
+            problem_from_dict(doc)
+        except InputError:
+            out.append(yaml.safe_dump(doc))
+    return out
+
+
+def _mutate_plain(rng: random.Random) -> object:
+    doc = copy.deepcopy(rng.choice(BASES))
+    node = doc
+    while True:
+        key = rng.choice(sorted(node, key=str) if isinstance(node, dict) else range(len(node)))
+        child = node[key]
+        if not isinstance(child, (dict, list)) or not child or rng.random() < 0.3:
+            node[key] = rng.choice([None, "???", [[1.0, 2.0, 3.0]], float("nan"), 1e308, {"x": 1}, -1, [], True])
+            return doc
+        node = child
+
+
+def test_cli_bad_files_exit_2_one_line(tmp_path):
+    for i, text in enumerate(_bad_files(5)):
+        path = tmp_path / f"bad{i}.yaml"
+        path.write_text(text)
+        res = subprocess.run([sys.executable, "-m", "nnsos.cli", "verify", str(path), "--out", str(tmp_path / "o")],
+                             capture_output=True, text=True)
+        assert res.returncode == 2, (text, res.stderr)
+        lines = res.stderr.strip().splitlines()
+        assert len(lines) == 1 and "Traceback" not in res.stderr, res.stderr
+        assert lines[0].startswith("nnsos: error:"), lines[0]

@@ -1,0 +1,186 @@
+"""``nnsos check``: a saved certificate is re-checked from scratch, and tampering is caught."""
+from __future__ import annotations
+
+import copy
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from nnsos.check.recheck import recheck
+
+FAST = ("--samples", "2000", "--starts", "3")  # tampered files: rejection must not depend on the sample count
+
+LOCAL_YAML = """\
+name: lin_local
+states: [x1, x2]
+inputs: [u]
+plant:
+  type: explicit
+  dynamics: ["x1 + 0.1*x2", "1.05*x2 + 0.1*u"]
+  input_saturation: [-1, 1]
+controller:
+  layers:
+    - W: [[-1.0, -2.0]]
+      b: [0.0]
+      activation: identity
+analysis:
+  method: local
+  region: ["1 - x1^2 - x2^2"]
+  box: [[-2, 2], [-2, 2]]
+  sublevel: bisection
+  bisection_steps: 12
+"""
+
+
+def nnsos(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "nnsos.cli", *args], capture_output=True, text=True)
+
+
+@pytest.fixture(scope="module")
+def msd_result(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("msd")
+    res = nnsos("example", "msd", "--out", str(out))
+    assert res.returncode == 0, res.stderr
+    return out / "result.json"
+
+
+def _tampered(src: Path, dst: Path, edit) -> Path:
+    data = json.loads(src.read_text())
+    edit(data)
+    dst.write_text(json.dumps(data))
+    return dst
+
+
+def _grams(node: dict, acc: list) -> list:
+    if node["op"] == "gram":
+        acc.append(node["gram"])
+    for child in node.get("terms", []) + ([node["term"]] if "term" in node else []):
+        _grams(child, acc)
+    return acc
+
+
+def _decrease(data: dict) -> dict:
+    return data["certificate"]["decrease"]["constraints"][0]
+
+
+def test_certificate_is_serialized(msd_result):
+    data = json.loads(msd_result.read_text())
+    cert = data["certificate"]["decrease"]
+    assert cert["vars"][:2] == ["q", "qdot"] and cert["nvars"] == len(cert["vars"])
+    con = _decrease(data)
+    assert con["kind"] == "sos" and len(con["remainder"]["Q"]) == len(con["remainder"]["basis"])
+    blocks = [g["block"] for g in _grams(con["expr"], [])]
+    assert "P" in blocks and sum(b.startswith("sigma") for b in blocks) >= 10
+
+
+def test_check_confirms_msd(msd_result, tmp_path):
+    rep_file = tmp_path / "check.json"
+    res = nnsos("check", str(msd_result), "--out", str(rep_file))
+    assert res.returncode == 0, res.stderr
+    assert "confirmed" in res.stderr
+    rep = json.loads(rep_file.read_text())
+    assert rep["verdict"] == "confirmed" and rep["sound"] is True
+    assert rep["identities"] and all(i["sound"] for i in rep["identities"])
+    assert rep["binding"]["checked"] and rep["binding"]["ok"]
+    assert rep["simulation"]["n_samples"] == 20_000 and rep["simulation"]["violations"] == 0
+    assert rep["falsification"]["violations"] == 0
+    # the independent path reproduces the run's own certificate numbers
+    run = json.loads(msd_result.read_text())["checks"]
+    ident = rep["identities"][0]
+    assert ident["residual_max"] == pytest.approx(run["residual_max"], rel=1e-6, abs=1e-14)
+    assert ident["gram_min_eig"] == pytest.approx(run["gram_min_eig"], rel=1e-9)
+    assert ident["margin_needed"] < ident["gram_min_eig"]
+
+
+def _bump_remainder(symmetric: bool, delta: float):
+    def edit(data):
+        q = _decrease(data)["remainder"]["Q"]
+        q[0][1] += delta
+        if symmetric:
+            q[1][0] += delta
+    return edit
+
+
+@pytest.mark.parametrize("symmetric,delta,why", [(True, 0.1, "does not cover the residual bound"),
+                                                 (False, 1e-2, "not symmetric")])
+def test_tampered_remainder_rejected(msd_result, tmp_path, symmetric, delta, why):
+    bad = _tampered(msd_result, tmp_path / "r.json", _bump_remainder(symmetric, delta))
+    res = nnsos("check", str(bad), "--out", str(tmp_path / "c.json"), *FAST)
+    assert res.returncode == 1, res.stderr
+    rep = json.loads((tmp_path / "c.json").read_text())
+    assert rep["verdict"] == "rejected" and rep["sound"] is False and why in rep["reason"]
+
+
+def test_indefinite_multiplier_rejected(msd_result, tmp_path):
+    def edit(data):
+        mult = next(g for g in _grams(_decrease(data)["expr"], []) if g["block"].startswith("sigma"))
+        mult["Q"][0][0] = -abs(mult["Q"][0][0]) - 1.0
+
+    bad = _tampered(msd_result, tmp_path / "m.json", edit)
+    res = nnsos("check", str(bad), "--out", str(tmp_path / "c.json"), *FAST)
+    assert res.returncode == 1, res.stderr
+    rep = json.loads((tmp_path / "c.json").read_text())
+    assert not rep["sound"] and "not proven PSD" in rep["reason"]
+
+
+def test_tampered_lyapunov_falsified(msd_result, tmp_path):
+    def edit(data):
+        data["lyapunov"]["coefficients"][0] *= -1.0  # q^2 coefficient: V no longer decreases near q-axis
+
+    bad = _tampered(msd_result, tmp_path / "v.json", edit)
+    res = nnsos("check", str(bad), "--out", str(tmp_path / "c.json"), *FAST)
+    assert res.returncode == 1, res.stderr
+    rep = json.loads((tmp_path / "c.json").read_text())
+    assert rep["sound"] is True  # the certificate itself is untouched ...
+    assert not rep["binding"]["ok"]  # ... but it does not prove this V
+    assert rep["simulation"]["violations"] > 0 and rep["falsification"]["violations"] > 0
+    assert rep["falsification"]["worst_margin"] < 0
+
+
+@pytest.mark.parametrize("content", ["{", "[1, 2]", "{\"verdict\": \"GAS\"}", ""])
+def test_malformed_input_exit_2(tmp_path, content):
+    bad = tmp_path / "bad.json"
+    bad.write_text(content)
+    res = nnsos("check", str(bad))
+    assert res.returncode == 2
+    assert len(res.stderr.strip().splitlines()) == 1 and "Traceback" not in res.stderr
+    assert res.stderr.startswith("nnsos: error:")
+
+
+def test_missing_file_and_malformed_certificate(msd_result, tmp_path):
+    assert nnsos("check", str(tmp_path / "nope.json")).returncode == 2
+
+    def edit(data):
+        _decrease(data)["expr"]["terms"][0] = {"op": "bogus"}
+
+    res = nnsos("check", str(_tampered(msd_result, tmp_path / "t.json", edit)))
+    assert res.returncode == 2 and "unknown expression node" in res.stderr
+
+
+def test_not_certified_nothing_to_check(tmp_path):
+    res = nnsos("example", "counterexample", "--method", "local-sdp-only", "--out", str(tmp_path))
+    assert res.returncode == 1
+    res = nnsos("check", str(tmp_path / "result.json"), "--out", str(tmp_path / "c.json"))
+    assert res.returncode == 1
+    rep = json.loads((tmp_path / "c.json").read_text())
+    assert rep["verdict"] == "rejected" and rep["reason"] == "nothing to check: verdict not_certified"
+
+
+def test_local_result_region(tmp_path):
+    problem = tmp_path / "lin.yaml"
+    problem.write_text(LOCAL_YAML)
+    res = nnsos("verify", str(problem), "--out", str(tmp_path / "out"))
+    assert res.returncode == 0, res.stderr
+    data = json.loads((tmp_path / "out" / "result.json").read_text())
+    assert set(data["certificate"]) == {"local_sdp", "sublevel"}
+    rep = recheck(data, samples=3000, starts=5)
+    assert rep["verdict"] == "confirmed", rep["reason"]
+    assert len(rep["identities"]) == 2 and rep["binding"]["gamma"] >= data["region"]["level"]
+    # claiming a larger region than the certified sublevel set is caught
+    grown = copy.deepcopy(data)
+    grown["region"]["level"] = 2.0 * data["region"]["level"]
+    rep = recheck(grown, samples=3000, starts=5)
+    assert rep["verdict"] == "rejected" and "exceeds the certified gamma" in rep["reason"]
