@@ -1,0 +1,94 @@
+"""Local analyses (issue: two-step, reduced, sequential) against known answers."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from nnsos.analysis.reduced import sg_terms
+from nnsos.examples import get_example, saturated
+from nnsos.models.activations import ReLU, SoftplusApprox
+from nnsos.models.loop import NeuralLoop
+from nnsos.models.semialgebraic import build_loop_sets
+from nnsos.poly.polynomial import Polynomial
+from nnsos.problem import run_method
+
+LOCAL_METHODS = ("local", "reduced", "sequential")
+
+
+def paper_reduced_example() -> NeuralLoop:
+    """u = [lambda_sp(x2), ReLU(x1 - 1)] on a linear plant whose origin is an equilibrium."""
+    c_sp = float(np.log(2) ** 2)
+    x1, x2, w1, w2 = Polynomial.variables(4)
+    u10 = float(np.sqrt(c_sp))
+    f = [0.5 * x1 + 0.1 * (w1 - u10), 0.5 * x2 + 0.1 * w2]
+    return NeuralLoop(np.array([[0.0, 1.0], [1.0, 0.0]]), np.zeros((2, 2)), np.array([0.0, -1.0]),
+                      [SoftplusApprox(c_sp), ReLU()], f, ["x1", "x2"], ["u1", "u2"])
+
+
+def test_paper_reduced_example_terms():
+    sets = build_loop_sets(paper_reduced_example(), redundant=False)
+    # g = [u1, u1 - x2, u2, u2 - x1 + 1] (1-based as in the paper): I0 = {3}
+    assert [i + 1 for i in sets.I0()] == [3]
+    terms = sg_terms(sets.g, sets.h, sets.I0(), degree=2)
+    assert sorted(t.label() for t in terms) == ["g1*g3", "g2*g3", "g3"]
+    assert all(t.family == 1 for t in terms)
+
+
+@pytest.mark.parametrize("method", ["reduced", "sequential"])
+def test_counterexample_never_certified(method):
+    r = run_method(get_example("counterexample"), method)
+    assert r.verdict == "not_certified", r.reason
+
+
+def _inside(result, sets, x):
+    return sets.evaluator(result.region, result.region_vars)(x) <= result.region_level
+
+
+@pytest.fixture(scope="module")
+def sat_results():
+    prob = get_example("sat_lqr")
+    return prob, {m: run_method(prob, m) for m in LOCAL_METHODS}
+
+
+def test_sat_lqr_certified_regions_inside_true_roa(sat_results):
+    prob, results = sat_results
+    sets = build_loop_sets(prob.loop)
+    rng = np.random.default_rng(7)
+    pts = rng.uniform(prob.box[0], prob.box[1], size=(200_000, 2))
+    for method, r in results.items():
+        assert r.verdict == "LAS", (method, r.reason)
+        inside = pts[_inside(r, sets, pts)][:10_000]
+        assert inside.shape[0] >= 10_000
+        assert np.all(saturated.empirical_roa(prob.loop, inside)), method
+
+
+def test_sat_lqr_sequential_at_least_two_step(sat_results):
+    prob, results = sat_results
+    sets = build_loop_sets(prob.loop)
+    pts = np.random.default_rng(3).uniform(prob.box[0], prob.box[1], size=(100_000, 2))
+    area = {m: _inside(r, sets, pts).mean() for m, r in results.items()}
+    assert area["sequential"] >= area["local"]
+    assert results["sequential"].extra["sequential"]["regions_shrunk_points"] == 0
+
+
+def test_sat1d_regions_inside_exact_roa():
+    prob = get_example("sat1d")
+    sets = build_loop_sets(prob.loop)
+    xs = np.linspace(-3, 3, 60001)[:, None]
+    widths = {}
+    for method in ("local", "sequential"):
+        r = run_method(prob, method)
+        assert r.verdict == "LAS", (method, r.reason)
+        ins = xs[_inside(r, sets, xs)]
+        assert ins.min() > -2.0 and ins.max() < 2.0  # exact region of attraction (-2, 2)
+        widths[method] = ins.max() - ins.min()
+    assert widths["sequential"] >= widths["local"]
+    assert widths["sequential"] > 3.9  # Algorithm 1 reaches almost all of (-2, 2)
+
+
+def test_sequential_records_iterations():
+    r = run_method(get_example("sat1d"), "sequential")
+    its = r.extra["sequential"]["iterations"]
+    assert its and all(rec["alpha_B"] >= rec["alpha_A"] * (1 - 1e-12) for rec in its)
+    alphas = [rec["alpha_B"] for rec in its]
+    assert alphas == sorted(alphas)
