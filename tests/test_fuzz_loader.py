@@ -23,6 +23,7 @@ from hypothesis import strategies as st
 
 from nnsos.errors import InputError
 from nnsos.io.problem_file import load_problem, problem_from_dict
+from nnsos.models.activations import ACTIVATIONS
 
 ROOT = Path(__file__).resolve().parents[1]
 MSD = yaml.safe_load((ROOT / "problems" / "msd.yaml").read_text())
@@ -50,41 +51,60 @@ MATRICES = st.one_of(
     st.lists(NUMBERS, max_size=4),
     st.lists(st.lists(NUMBERS, min_size=0, max_size=4), max_size=4),
     st.lists(st.lists(st.lists(NUMBERS, max_size=2), max_size=2), max_size=2))
-VALUES = st.one_of(st.none(), st.booleans(), NUMBERS, TEXT, MATRICES,
+ACTIVATION_SPECS = st.fixed_dictionaries(
+    {"name": st.one_of(st.sampled_from(sorted(ACTIVATIONS)), TEXT, st.none(), st.lists(NUMBERS, max_size=2))},
+    optional={k: st.one_of(NUMBERS, TEXT, st.lists(NUMBERS, max_size=2)) for k in ("c_sp", "c_tanh", "slope", "lo", "hi", "x")})
+VALUES = st.one_of(st.none(), st.booleans(), NUMBERS, TEXT, MATRICES, ACTIVATION_SPECS, st.lists(ACTIVATION_SPECS, max_size=3),
                    st.lists(TEXT, max_size=3), st.dictionaries(TEXT, st.one_of(NUMBERS, TEXT), max_size=3))
+YAML_SNIPPETS = ["&a [*a]", "!!set {1, 2}", "2001-12-14", ".inf", "-.inf", ".nan", "~", "!!binary aGk=", "[" * 300,
+                 "{a: " * 200, "!!python/name:os.system", "? [1, 2]\n: 3", "<<: {x: 1}", "\t", "'", "\"\\x\"", "0x1F",
+                 "1e999", "1_000", "0o17", "- - - -", "yes", "*undefined"]
 OPS = ("replace", "delete", "add", "reshape", "wrap")
+KNOWN_KEYS = sorted({"name", "states", "inputs", "plant", "controller", "analysis", "type", "dynamics", "ts", "A", "B",
+                     "nonlinearities", "input", "gain", "activation", "layers", "W", "b", "method", "region", "box",
+                     "lyapunov_degree", "input_saturation", "saturation_form", "sublevel", "seed"})
+
+
+def _paths(node, prefix: tuple = ()) -> list[tuple]:
+    """Paths to every entry of a nested document (depth first)."""
+    items = node.items() if isinstance(node, dict) else enumerate(node) if isinstance(node, list) else ()
+    out: list[tuple] = []
+    for k, v in items:
+        out += [prefix + (k,)] + _paths(v, prefix + (k,))
+    return out
 
 
 @st.composite
 def mutated(draw) -> object:
-    """A valid base problem with 1-4 random mutations at random places."""
+    """A valid base problem with 1-4 random mutations at random entries (the whole document last, rarely)."""
     doc = copy.deepcopy(draw(st.sampled_from(BASES)))
     for _ in range(draw(st.integers(1, 4))):
-        holder, key, node = None, None, doc
-        while isinstance(node, (dict, list)) and node and draw(st.integers(0, 3)) > 0:
-            k = draw(st.sampled_from(sorted(node, key=str) if isinstance(node, dict) else range(len(node))))
-            holder, key, node = node, k, node[k]
+        path = draw(st.sampled_from(_paths(doc) + [()]))
+        holder = doc
+        for k in path[:-1]:
+            holder = holder[k]
+        node = holder[path[-1]] if path else doc
         op = draw(st.sampled_from(OPS))
         if op == "add" and isinstance(node, dict):
-            node[draw(st.one_of(TEXT, st.sampled_from(["W", "b", "activation", "box", "region", "ts"])))] = draw(VALUES)
-        elif op == "add" and isinstance(node, list):
+            node[draw(st.one_of(st.sampled_from(KNOWN_KEYS), TEXT))] = draw(VALUES)
+            continue
+        if op == "add" and isinstance(node, list):
             node.append(draw(VALUES))
-        elif op == "reshape" and isinstance(node, list) and node:
-            new = [row[:-1] if isinstance(row, list) else [row, row] for row in node]
-            new = draw(st.sampled_from([new, node[:-1], node + node[:1], [node], sum((r if isinstance(r, list)
-                                        else [r] for r in node), [])]))
-            if holder is None:
-                doc = new
-            else:
-                holder[key] = new
-        elif holder is None:
-            doc = draw(VALUES) if op in ("replace", "delete") else [doc]
-        elif op == "delete":
-            del holder[key]
+            continue
+        if op == "delete" and path:
+            del holder[path[-1]]
+            continue
+        if op == "reshape" and isinstance(node, list) and node:
+            new = draw(st.sampled_from([[r[:-1] if isinstance(r, list) else [r, r] for r in node], node[:-1],
+                                        node + node[:1], [node], [x for r in node for x in (r if isinstance(r, list) else [r])]]))
         elif op == "wrap":
-            holder[key] = draw(st.sampled_from([[node], {"value": node}, str(node)]))
+            new = draw(st.sampled_from([[node], {"value": node}, str(node)]))
         else:
-            holder[key] = draw(VALUES)
+            new = draw(VALUES)
+        if path:
+            holder[path[-1]] = new
+        else:
+            doc = new
     return doc
 
 
@@ -96,7 +116,7 @@ def yaml_text(draw) -> str:
     text = yaml.safe_dump(draw(mutated()) if draw(st.booleans()) else draw(st.sampled_from(BASES)))
     i = draw(st.integers(0, len(text)))
     j = draw(st.integers(i, min(len(text), i + 20)))
-    return text[:i] + draw(st.text(max_size=10)) + text[j:]
+    return text[:i] + draw(st.one_of(st.text(max_size=10), st.sampled_from(YAML_SNIPPETS))) + text[j:]
 
 
 def assert_clean(load, arg) -> None:

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from nnsos.models.activations import ReLU
-from nnsos.models.builders import Controller, Layer, feedforward_loop
+from nnsos.models.builders import feedforward_loop
+from nnsos.models.networks import FeedForward, Layer
 from nnsos.poly.polynomial import Polynomial
 from nnsos.problem import METHODS, Problem, run_method
 
@@ -17,7 +18,7 @@ def relu_loop_unstable() -> Problem:
     w1 = np.array([[1.0, 0.5], [-1.0, -0.5], [0.3, 1.0], [-0.3, -1.0]])
     b1 = np.array([0.1, 0.1, 0.2, 0.2])
     w2 = np.array([[1.0, -1.0, 1.5, -1.5]])  # positive feedback: destabilising
-    ctrl = Controller([Layer(w1, b1, [ReLU()] * 4)], w2, -w2 @ np.maximum(b1, 0))
+    ctrl = FeedForward([Layer(w1, b1, (ReLU(),) * 4), Layer.build("out", w2, -w2 @ np.maximum(b1, 0))])
     loop = feedforward_loop(plant, ctrl, ["x1", "x2"])
     q = [0.25 - x1 * x1 - x2 * x2]
     return Problem("unstable_relu", loop, "global", [Polynomial.from_terms(qq.exps[:, :2], qq.coefs, 2) for qq in q],

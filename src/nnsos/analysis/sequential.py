@@ -36,6 +36,7 @@ class SequentialOptions:
     max_iter: int = 15
     lyapunov_degree: int = 2
     sigma_q: str = "quadratic"
+    eq_degree: int = 0
     box: tuple[np.ndarray, np.ndarray] | None = None
     samples: int = 10_000
     steps: int = 30
@@ -76,7 +77,8 @@ ProgressFn = Callable[[str], None]
 def _attempt(sets: LoopSets, alpha: float, opts: SequentialOptions, kind: str, trace: Trace, solver: str,
              sopts: dict, **kw) -> Step | None:
     """Build and solve one SDP; a :class:`Step` only if the certificate check proves it."""
-    sdp = build_sequential_sdp(sets, alpha, opts.lyapunov_degree, sigma_q_kind=opts.sigma_q, **kw)
+    sdp = build_sequential_sdp(sets, alpha, opts.lyapunov_degree, sigma_q_kind=opts.sigma_q, eq_degree=opts.eq_degree,
+                               **kw)
     sol = sdp.program.solve(solver, **sopts)
     trace.sdps += 1
     key = sol.status.value

@@ -68,9 +68,14 @@ def _remainder(prog: SOSProgram, identity: AffinePoly, target: int, name: str) -
 
 def build_sequential_sdp(sets: LoopSets, alpha: float, lyapunov_degree: int, *, sigma_q: Polynomial | None = None,
                          fixed: tuple[Polynomial, Polynomial] | None = None, sigma_q_kind: str = "quadratic",
-                         previous: tuple[Polynomial, float] | None = None) -> SequentialSDP:
+                         previous: tuple[Polynomial, float] | None = None, eq_degree: int = 0) -> SequentialSDP:
     """Problem A (``sigma_q`` given, ``fixed`` None) or problem B (``fixed = (m_V, m_Q)``, ``previous =
-    (sigma_q^A, alpha^A)``) at level ``alpha``."""
+    (sigma_q^A, alpha^A)``) at level ``alpha``.
+
+    ``eq_degree`` is the degree (in ``x``) of the multipliers of the equalities ``h``: 0 (constants, measured
+    enough for quadratic ``sigma_q``) keeps the remainder basis at ``[x, dlambda, x^2]``; higher degrees add
+    ``x dlambda`` monomials to it.
+    """
     nz, n = sets.nz, sets.n
     prog = SOSProgram(nz, list(sets.names))
     zv = Polynomial.variables(nz)
@@ -97,13 +102,13 @@ def build_sequential_sdp(sets: LoopSets, alpha: float, lyapunov_degree: int, *, 
     target = max(identity_degree(lhs), identity_degree(dq))
     terms = [dq]
     terms += [sos_times(prog, gi, target, state, name=f"sigma_g{i}") for i, gi in enumerate(sets.g)]
-    terms += [free_times(prog, hk, target, state, name=f"p_h{k}") for k, hk in enumerate(sets.h)]
+    terms += [free_times(prog, hk, min(target, hk.degree + eq_degree), state, name=f"p_h{k}") for k, hk in enumerate(sets.h)]
     dec = lhs - accumulate(terms, prog)
     _remainder(prog, dec, identity_degree(dec), "decrease")
     bar_lhs = q_next - (m_q * q if fixed is None else q * m_q)
     tb = identity_degree(bar_lhs)
     bterms = [sos_times(prog, gi, tb, state, no_constant=False, name=f"mu_g{i}") for i, gi in enumerate(sets.g)]
-    bterms += [free_times(prog, hk, tb, state, name=f"r_h{k}") for k, hk in enumerate(sets.h)]
+    bterms += [free_times(prog, hk, min(tb, hk.degree + eq_degree), state, name=f"r_h{k}") for k, hk in enumerate(sets.h)]
     bar = bar_lhs - accumulate(bterms, prog)
     _remainder(prog, bar, identity_degree(bar), "invariance")
     if previous is not None:

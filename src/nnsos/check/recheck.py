@@ -3,8 +3,9 @@
 Nothing here uses :class:`~nnsos.sos.program.SOSProgram`, :class:`~nnsos.poly.affine.AffinePoly` or
 :mod:`nnsos.check.certificate`. From the ``certificate`` entry (:mod:`nnsos.check.serialize`) each identity
 is rebuilt with plain :class:`~nnsos.poly.polynomial.Polynomial` arithmetic by a small evaluator over the
-dictionaries, which also sums the magnitudes of all contributions per monomial (a rounding-error bound
-``gamma_K * |contributions|``). The soundness rule is the one of :mod:`nnsos.check.certificate`, re-implemented:
+dictionaries, which also sums, per monomial, the magnitudes of all contributions and counts them (``K``), for
+the rounding-error bound ``gamma_{K + 64} * |contributions|``. The soundness rule is the one of
+:mod:`nnsos.check.certificate`, re-implemented:
 
 1. every Gram matrix inside an identity (``V``'s and the multipliers') must be symmetric and *proven* PSD,
    ``lambda_min(Q) - eig_err(Q) >= 0`` with ``eig_err(Q) = 2 s eps ||Q||_F``. Unlike the run's check, no
@@ -31,10 +32,10 @@ from nnsos.errors import InputError, NNSOSError
 from nnsos.poly.polynomial import Polynomial
 
 EPS = float(np.finfo(float).eps)
-ROUNDING_K = 10_000  # bound on the length of any accumulation, as in the run's check
+DEPTH = 64  # rounding allowance per product chain, added to the number of contributions (as in the run's check)
 REL_TOL = 1e-7  # relative tolerance of the decrease/invariance margins, as in the simulation check
-GAMMA = ROUNDING_K * EPS / (1 - ROUNDING_K * EPS)
-LYAPUNOV_BLOCKS = ("P", "V")  # Gram block names of V in the global and local programs
+LYAPUNOV_BLOCKS = ("P", "V")  # Gram block names of V in the global, local and sequential programs
+REGION_BLOCKS = ("sigma_q",)  # Gram block name of the region polynomial of the sequential method
 
 
 class _Unsound(Exception):
@@ -87,52 +88,60 @@ def _eig_err(q: np.ndarray) -> float:
     return 2.0 * q.shape[0] * EPS * float(np.linalg.norm(q))
 
 
+def _ones(p: Polynomial) -> Polynomial:
+    """Every coefficient replaced by 1 (for counting contributions)."""
+    return Polynomial(p.exps, np.ones(p.nterms), check=False)
+
+
+def _gamma(k: float) -> float:
+    k = k + DEPTH
+    return k * EPS / (1 - k * EPS)
+
+
 # ------------------------------------------------------------------------------------------- evaluator
 class _Evaluator:
-    """Rebuilds one identity: value and magnitude polynomials; records Gram leaves and non-negativity."""
+    """Rebuilds one identity as (value, magnitudes, counts) polynomials; records Gram leaves and signs."""
 
     def __init__(self, nvars: int, where: str) -> None:
         self.nvars, self.where = nvars, where
         self.grams: list[tuple[str, np.ndarray, np.ndarray]] = []
         self.negative_values: list[str] = []
 
-    def run(self, node: dict) -> tuple[Polynomial, Polynomial]:
+    def run(self, node: dict) -> tuple[Polynomial, Polynomial, Polynomial]:
         op = node["op"]
         if op == "const":
             p = _poly(node["poly"], f"{self.where}.const")
-            return p, p.abs_coefs()
+            return p, p.abs_coefs(), _ones(p)
         if op == "linear":
-            n = self.nvars
-            basis = _exps(node["exponents"], n, f"{self.where}.linear")
+            basis = _exps(node["exponents"], self.nvars, f"{self.where}.linear")
             scale, vals = _floats(node["scale"], self.where), _floats(node["values"], self.where)
             nonneg = np.asarray(node["nonneg"], dtype=bool)
             if np.any(vals[nonneg] < 0):
                 self.negative_values.append(f"{','.join(node.get('vars', []))} = {vals[nonneg].min():.3g}")
             c = scale * vals
-            return Polynomial.from_terms(basis, c, nvars=n), Polynomial.from_terms(basis, np.abs(c), nvars=n)
+            return tuple(Polynomial.from_terms(basis, v, nvars=self.nvars) for v in (c, np.abs(c), (c != 0) * 1.0))
         if op == "gram":
             g = node["gram"]
             basis, q = _gram(g, self.nvars, f"{self.where}.gram[{g.get('block')}]")
             self.grams.append((str(g.get("block")), basis, q))
-            return _gram_poly(basis, q), _gram_poly(basis, np.abs(q))
+            return _gram_poly(basis, q), _gram_poly(basis, np.abs(q)), _gram_poly(basis, (q != 0) * 1.0)
         if op == "sum":
-            parts = [self.run(t) for t in node["terms"]]
-            val, mag = Polynomial.zero(self.nvars), Polynomial.zero(self.nvars)
-            for v, m in parts:
-                val, mag = val + v, mag + m
-            return val, mag
+            out = [Polynomial.zero(self.nvars)] * 3
+            for t in node["terms"]:
+                out = [a + b for a, b in zip(out, self.run(t))]
+            return tuple(out)
         if op == "scale":
             f = float(_floats(node["factor"], self.where))
-            v, m = self.run(node["term"])
-            return v * f, m * abs(f)
+            v, m, k = self.run(node["term"])
+            return v * f, m * abs(f), k * float(f != 0)
         if op == "mul":
             p = _poly(node["poly"], f"{self.where}.mul")
-            v, m = self.run(node["term"])
-            return v * p, m * p.abs_coefs()
+            v, m, k = self.run(node["term"])
+            return v * p, m * p.abs_coefs(), k * _ones(p)
         if op == "compose":
             subs = [_poly(s, f"{self.where}.compose") for s in node["subs"]]
-            v, m = self.run(node["term"])
-            return v.compose(subs), m.compose([s.abs_coefs() for s in subs])
+            v, m, k = self.run(node["term"])
+            return v.compose(subs), m.compose([s.abs_coefs() for s in subs]), k.compose([_ones(s) for s in subs])
         raise InputError(f"result.json: {self.where}: unknown expression node {op!r}")
 
 
@@ -169,7 +178,7 @@ def check_identity(con: dict, nvars: int, label: str) -> dict:
     where = f"certificate.{label}.{name}"
     try:
         ev = _Evaluator(nvars, where)
-        value, mag = ev.run(con["expr"])
+        value, mag, count = ev.run(con["expr"])
         problems = list(f"decision value {v} must be non-negative" for v in ev.negative_values)
         for block, _, q in ev.grams:
             lam = float(np.linalg.eigvalsh(q)[0])
@@ -179,7 +188,9 @@ def check_identity(con: dict, nvars: int, label: str) -> dict:
         if con["kind"] == "sos":
             basis, q = _gram(con["remainder"], nvars, f"{where}.remainder")
             value, mag = value - _gram_poly(basis, q), mag + _gram_poly(basis, np.abs(q))
-        resid, bound = _coef_map(value), {e: GAMMA * c for e, c in _coef_map(mag).items()}
+            count = count + _gram_poly(basis, (q != 0) * 1.0)
+        counts = _coef_map(count)
+        resid, bound = _coef_map(value), {e: _gamma(counts.get(e, 0.0)) * c for e, c in _coef_map(mag).items()}
         out["residual_max"] = max((abs(c) for c in resid.values()), default=0.0)
         out["rounding_bound"] = max(bound.values(), default=0.0)
         if any(e not in bound for e in resid):
@@ -223,46 +234,67 @@ def _nodes(cert: dict):
         yield node
 
 
-def _binding(data: dict, certs: dict) -> dict:
-    """Is ``data["lyapunov"]`` the ``V`` whose Gram block the certificate proves PSD, and (local results) is
-    the region ``{V <= level}`` within the certified sublevel ``gamma``?
+def _in_cert_vars(p: Polynomial, names: list[str], cvars: list[str], lifting: dict) -> Polynomial | None:
+    """``p`` (original coordinates) in a certificate's shifted variables ``d<name> = name - equilibrium``."""
+    subs = []
+    for nm in names:
+        if nm in cvars:
+            subs.append(Polynomial.variable(len(cvars), cvars.index(nm)))
+        elif f"d{nm}" in cvars and nm in lifting:
+            shift = float(lifting[nm]["equilibrium_value"])
+            subs.append(Polynomial.variable(len(cvars), cvars.index(f"d{nm}")) + shift)
+        else:
+            return None
+    return p.compose(subs) if subs else None
 
-    ``V`` is the Gram leaf named ``P`` (global) or ``V`` (local); ``gamma`` is the scalar ``gamma`` (variant
-    "fixed") or the constant ``c`` of a multiplied ``c - V`` (variant "bisection", block ``sigma_gamma*``).
+
+def _binding(data: dict, certs: dict) -> dict:
+    """Are the reported ``lyapunov`` and ``region`` the polynomials the certificate proves things about?
+
+    ``V`` is the Gram leaf named ``P`` (global) or ``V`` (local, sequential); a region that is a sublevel
+    set of ``V`` must have its level below the certified ``gamma``: the scalar ``gamma`` (variant "fixed") or
+    the constant ``c`` of a multiplied ``c - V`` (blocks ``sigma_gamma*``); any other region must be the Gram
+    leaf ``sigma_q`` (sequential; its level ``alpha`` is a constant of the identities and not bound here).
+    Parts that cannot be located are reported as not checked (``"lyapunov"``/``"region"``: ``None``).
     """
     lyap, names = Polynomial.from_dict(data["lyapunov"]), list(data["lyapunov"]["vars"])
-    tol = 1e-8 * max(1.0, lyap.max_abs_coef())
-    out = {"checked": False, "ok": True, "reason": "no Gram block of V found in the certificate"}
+    region = Polynomial.from_dict(data["region"]) if data.get("region") is not None else None
+    lifting = data.get("lifting") or {}
+    same_region = region is not None and list(data["region"]["vars"]) == names and (region - lyap).max_abs_coef() <= (
+        1e-12 * max(1.0, lyap.max_abs_coef()))
+    out: dict = {"lyapunov": None, "region": None, "gamma": None, "max_difference": 0.0}
     gammas: list[float] = []
     for label, cert in certs.items():
         cvars = list(cert["vars"])
-        if not set(names) <= set(cvars):
-            return {"checked": True, "ok": False, "reason": "lyapunov variables are not certificate variables"}
-        v_emb = lyap.embed(len(cvars), [cvars.index(s) for s in names])
+        v_c = _in_cert_vars(lyap, names, cvars, lifting)
+        r_c = None if region is None else _in_cert_vars(region, list(data["region"]["vars"]), cvars, lifting)
         for node in _nodes(cert):
-            if node.get("op") == "gram" and node["gram"].get("block") in LYAPUNOV_BLOCKS and not out["checked"]:
-                basis, q = _gram(node["gram"], len(cvars), f"certificate.{label}.V")
-                err = (_gram_poly(basis, q) - v_emb).max_abs_coef()
-                out = {"checked": True, "ok": err <= tol, "certificate": label, "max_difference": err,
-                       "reason": "" if err <= tol else "the reported lyapunov polynomial is not the certified V"}
-            elif node.get("op") == "linear" and node.get("vars") == ["gamma"]:
+            block = node.get("gram", {}).get("block") if node.get("op") == "gram" else None
+            for key, want, blocks in (("lyapunov", v_c, LYAPUNOV_BLOCKS), ("region", r_c, REGION_BLOCKS)):
+                if block in blocks and out[key] is None:
+                    basis, q = _gram(node["gram"], len(cvars), f"certificate.{label}.{block}")
+                    err = np.inf if want is None else (_gram_poly(basis, q) - want).max_abs_coef()
+                    out[key] = bool(err <= 1e-8 * max(1.0, want.max_abs_coef() if want is not None else 0.0))
+                    out["max_difference"] = max(out["max_difference"], float(err))
+            if node.get("op") == "linear" and node.get("vars") == ["gamma"]:
                 gammas.append(float(np.dot(_floats(node["scale"], "gamma"), _floats(node["values"], "gamma"))))
             elif node.get("op") == "mul" and str(node["term"].get("gram", {}).get("block", "")).startswith("sigma_gamma"):
-                c = _poly(node["poly"], "sigma_gamma") + v_emb
-                if c.nterms <= 1 and (c.nterms == 0 or not c.exps.any()):
-                    gammas.append(c.coefficient([0] * c.nvars))
-                else:
-                    gammas.append(-np.inf)  # the sublevel identity is about another polynomial
-    if data.get("region") is not None:
-        reg, level = Polynomial.from_dict(data["region"]), float(data["region"]["level"])
-        gamma = min(gammas) if gammas else None
-        out["gamma"] = gamma
-        if list(data["region"]["vars"]) != names or (reg - lyap).max_abs_coef() > tol:
-            out.update(ok=False, reason="the reported region is not a sublevel set of the certified V")
-        elif gamma is None:
-            out["reason"] = (out["reason"] + "; " if out["reason"] else "") + "certified gamma not found"
-        elif not level <= gamma + 1e-9 * max(1.0, abs(gamma)):
-            out.update(ok=False, reason=f"the region level {level:.6g} exceeds the certified gamma {gamma:.6g}")
+                c = _poly(node["poly"], "sigma_gamma") + (v_c if v_c is not None else 0.0)
+                ok = v_c is not None and (c.nterms == 0 or (c.nterms == 1 and not c.exps.any()))
+                gammas.append(c.coefficient([0] * c.nvars) if ok else -np.inf)  # else: about another polynomial
+    reasons = []
+    if out["lyapunov"] is False:
+        reasons.append("the reported lyapunov polynomial is not the certified V")
+    if same_region:
+        out["gamma"] = min(gammas) if gammas else None
+        level = float(data["region"]["level"])
+        out["region"] = None if out["gamma"] is None else bool(level <= out["gamma"] + 1e-9 * max(1.0, abs(out["gamma"])))
+        if out["region"] is False:
+            reasons.append(f"the region level {level:.6g} exceeds the certified gamma {out['gamma']:.6g}")
+    elif out["region"] is False:
+        reasons.append("the reported region polynomial is not the certified sigma_q")
+    out["ok"], out["reason"] = not reasons, "; ".join(reasons)
+    out["checked"] = out["lyapunov"] is not None and (region is None or out["region"] is not None)
     return out
 
 

@@ -15,16 +15,20 @@ import yaml
 
 from nnsos.errors import InputError
 from nnsos.models.activations import make_activation
-from nnsos.models.builders import Controller, Layer, backward_euler_loop, feedforward_loop, ren_loop
+from nnsos.models.builders import backward_euler_loop, feedforward_loop, ren_loop
+from nnsos.models.networks import FeedForward, Layer
 from nnsos.poly.polynomial import Polynomial
 from nnsos.problem import METHODS, Problem
 
 TOP_KEYS = {"name", "description", "states", "inputs", "plant", "controller", "analysis"}
 PLANT_KEYS = {"type", "dynamics", "input_saturation", "saturation_form", "ts", "A", "B", "nonlinearities"}
-CONTROLLER_KEYS = {"type", "layers", "file", "state_dict", "architecture", "matrices", "activations"}
+CONTROLLER_KEYS = {"layers", "file", "csv_dir", "state_dict", "architecture", "activation"}
 ANALYSIS_KEYS = {"method", "lyapunov_degree", "products", "samples", "steps", "region", "box", "multiplier_degree",
                  "sublevel", "bisection_steps", "seed"}
 _EXPR_OK = re.compile(r"^[\w\s.+\-*/^()]*$")
+_TOKEN = re.compile(r"\d+\.?\d*(?:[eE][+-]?\d+)?|\.\d+(?:[eE][+-]?\d+)?|[^\W\d]\w*|\*\*|[-+*/^()]")
+MAX_DEGREE = 100  # of any expression in a problem file
+MAX_TERMS = 100_000  # of its expansion
 
 
 def _require(mapping: dict, key: str, where: str) -> Any:
@@ -36,7 +40,7 @@ def _require(mapping: dict, key: str, where: str) -> Any:
 def _check_keys(mapping: Any, allowed: set[str], where: str) -> dict:
     if not isinstance(mapping, dict):
         raise InputError(f"{where}: expected a mapping, got {type(mapping).__name__}")
-    unknown = sorted(set(mapping) - allowed)
+    unknown = sorted(map(str, set(mapping) - allowed))
     if unknown:
         raise InputError(f"{where}: unknown entr{'y' if len(unknown) == 1 else 'ies'} {', '.join(map(str, unknown))}; "
                          f"allowed: {', '.join(sorted(allowed))}")
@@ -46,7 +50,7 @@ def _check_keys(mapping: Any, allowed: set[str], where: str) -> dict:
 def _matrix(value: Any, where: str, shape: tuple[int | None, int | None] | None = None) -> np.ndarray:
     try:
         arr = np.array(value, dtype=float)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise InputError(f"{where}: expected a numeric matrix, got {value!r:.60}") from None
     if arr.ndim == 1 and shape is not None and len(shape) == 2:
         arr = arr.reshape(1, -1) if shape[0] == 1 else arr.reshape(-1, 1) if shape[1] == 1 else arr
@@ -64,22 +68,68 @@ def parse_polynomial(text: Any, names: list[str], where: str) -> Polynomial:
     import sympy
 
     if isinstance(text, (int, float)) and not isinstance(text, bool):
-        return Polynomial.constant(len(names), float(text))
+        try:
+            value = float(text)
+        except OverflowError:
+            value = float("inf")
+        if not np.isfinite(value):
+            raise InputError(f"{where}: expected a finite number, got {text!r:.60}")
+        return Polynomial.constant(len(names), value)
     if not isinstance(text, str) or not text.strip() or not _EXPR_OK.match(text):
         raise InputError(f"{where}: expected a polynomial expression string, got {text!r}")
-    symbols = {n: sympy.Symbol(n) for n in names}
-    try:
-        expr = sympy.parse_expr(text.replace("^", "**"), local_dict=symbols, evaluate=True)
-        poly = sympy.Poly(sympy.expand(expr), *symbols.values())
-    except Exception as exc:  # noqa: BLE001 - sympy raises many types for malformed text
-        raise InputError(f"{where}: cannot parse {text!r} as a polynomial in {', '.join(names)} ({type(exc).__name__})") from None
-    unknown = sorted(str(s) for s in expr.free_symbols if str(s) not in symbols)
+    tokens = _TOKEN.findall(text)
+    if "".join(tokens) != "".join(text.split()):
+        raise InputError(f"{where}: expected a polynomial expression string, got {text!r}")
+    unknown = sorted({t for t in tokens if t[0].isalpha() or t[0] == "_"} - set(names))
     if unknown:
         raise InputError(f"{where}: unknown variable(s) {', '.join(unknown)} in {text!r}; known: {', '.join(names)}")
-    terms = poly.terms()
+    symbols = {n: sympy.Symbol(n) for n in names}
+    try:
+        _expansion_guard(sympy.parse_expr(text.replace("^", "**"), local_dict=symbols, evaluate=False), text, names, where)
+        expr = sympy.parse_expr(text.replace("^", "**"), local_dict=symbols, evaluate=True)
+        poly = sympy.Poly(sympy.expand(expr), *symbols.values())
+        terms = poly.terms()
+        coefs = np.array([float(t[1]) for t in terms])
+    except InputError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - sympy raises many types for malformed text
+        raise InputError(f"{where}: cannot parse {text!r} as a polynomial in {', '.join(names)} ({type(exc).__name__})") from None
+    if not np.all(np.isfinite(coefs)):
+        raise InputError(f"{where}: coefficients of {text!r} overflow to infinity")
     exps = np.array([t[0] for t in terms], dtype=np.int64).reshape(-1, len(names))
-    coefs = np.array([float(t[1]) for t in terms])
     return Polynomial.from_terms(exps, coefs, nvars=len(names))
+
+
+def _expansion_guard(expr: Any, text: str, names: list[str], where: str) -> None:
+    """Refuse, before expanding, powers that are not integer literals of at most ``MAX_DEGREE`` and expressions
+    whose expansion could exceed degree ``MAX_DEGREE`` or ``MAX_TERMS`` terms (``x^9^9^9`` would never finish)."""
+    import math
+
+    import sympy
+
+    def walk(e) -> tuple[int, int]:  # (degree bound, term-count bound)
+        if e.is_Symbol:
+            return 1, 1
+        if e.is_Number:
+            return 0, 1
+        if e.is_Add or e.is_Mul:
+            parts = [walk(a) for a in e.args]
+            deg = max(d for d, _ in parts) if e.is_Add else sum(d for d, _ in parts)
+            terms = sum(t for _, t in parts) if e.is_Add else math.prod(t for _, t in parts)
+        elif e.is_Pow and isinstance(e.exp, sympy.Integer) and abs(int(e.exp)) <= MAX_DEGREE:
+            (d, t), k = walk(e.base), int(e.exp)
+            if d > 0 and k < 0:
+                raise InputError(f"{where}: cannot parse {text!r} as a polynomial in {', '.join(names)} (negative power)")
+            deg, terms = d * abs(k), math.comb(abs(k) + t - 1, abs(k)) if d else 1
+        elif e.is_Pow:
+            raise InputError(f"{where}: powers must be integer literals of at most {MAX_DEGREE}, got {str(e.exp)!r} in {text!r}")
+        else:
+            raise InputError(f"{where}: cannot parse {text!r} as a polynomial in {', '.join(names)} ({type(e).__name__})")
+        if deg > MAX_DEGREE or terms > MAX_TERMS:
+            raise InputError(f"{where}: {text!r} expands beyond degree {MAX_DEGREE} or {MAX_TERMS} terms")
+        return deg, terms
+
+    walk(expr)
 
 
 def _names(value: Any, where: str) -> list[str]:
@@ -90,35 +140,61 @@ def _names(value: Any, where: str) -> list[str]:
     return value
 
 
+def _activation(spec: Any, where: str):
+    if isinstance(spec, dict) and not isinstance(spec.get("name"), str):
+        raise InputError(f"{where}: expected a name or a mapping with a string 'name', got {spec!r:.80}")
+    return make_activation(spec)
+
+
 def _activation_list(spec: Any, count: int, where: str) -> list:
     if isinstance(spec, list):
         if len(spec) != count:
             raise InputError(f"{where}: expected {count} activations (one per neuron), got {len(spec)}")
-        return [make_activation(s) for s in spec]
-    act = make_activation(spec)
+        return [_activation(s, f"{where}[{i}]") for i, s in enumerate(spec)]
+    act = _activation(spec, where)
     return [act] * count
 
 
-def _controller(spec: dict, n_in: int, base: Path) -> Controller:
+def _controller(spec: dict, n_in: int, base: Path) -> FeedForward:
+    """The controller network: inline ``layers``, an ``.npz`` ``file``, a ``csv_dir`` or a torch ``state_dict``."""
     _check_keys(spec, CONTROLLER_KEYS, "controller")
-    if "layers" in spec:
-        layers = spec["layers"]
-        if not isinstance(layers, list) or not layers:
-            raise InputError("controller.layers: expected a non-empty list of layers")
-        hidden, prev = [], n_in
-        for i, lay in enumerate(layers):
-            where = f"controller.layers[{i}]"
-            _check_keys(lay, {"W", "b", "activation"}, where)
-            w = _matrix(_require(lay, "W", where), f"{where}.W", (None, prev))
-            b = _matrix(lay.get("b", np.zeros(w.shape[0])), f"{where}.b", (w.shape[0],))
-            if i == len(layers) - 1:
-                if lay.get("activation", "identity") not in ("identity", "linear"):
-                    raise InputError(f"{where}.activation: the last layer is the affine output layer; expected "
-                                     f"'identity', got {lay.get('activation')!r} (add an identity layer after it)")
-                return Controller(hidden, w, b)
-            hidden.append(Layer(w, b, _activation_list(_require(lay, "activation", where), w.shape[0], f"{where}.activation")))
-            prev = w.shape[0]
-    raise InputError("controller: expected 'layers' (inline weights)")
+    sources = [k for k in ("layers", "file", "csv_dir", "state_dict") if k in spec]
+    if len(sources) != 1:
+        raise InputError(f"controller: expected exactly one of layers, file, csv_dir, state_dict; got {sources or 'none'}")
+    if "layers" not in spec:
+        path = base / str(spec[sources[0]])
+        if not path.exists():
+            raise InputError(f"controller.{sources[0]}: {str(path)!r} not found")
+        if sources[0] == "file":
+            net = FeedForward.from_npz(path, spec.get("activation"))
+        elif sources[0] == "csv_dir":
+            net = FeedForward.from_csv_dir(path, _require(spec, "activation", "controller"))
+        else:
+            from nnsos.models.torch_import import load_state_dict_file
+
+            net = load_state_dict_file(path, _require(spec, "architecture", "controller"))
+        if net.n_inputs != n_in:
+            raise InputError(f"controller.{sources[0]}: the network takes {net.n_inputs} inputs, expected {n_in} states")
+        return net
+    layers = spec["layers"]
+    if not isinstance(layers, list) or not layers:
+        raise InputError("controller.layers: expected a non-empty list of layers")
+    built, prev = [], n_in
+    for i, lay in enumerate(layers):
+        where = f"controller.layers[{i}]"
+        _check_keys(lay, {"W", "b", "activation"}, where)
+        w = _matrix(_require(lay, "W", where), f"{where}.W", (None, prev))
+        b = _matrix(lay.get("b", np.zeros(w.shape[0])), f"{where}.b", (w.shape[0],))
+        if i == len(layers) - 1:
+            if lay.get("activation", "identity") not in ("identity", "linear"):
+                raise InputError(f"{where}.activation: the last layer is the affine output layer; expected "
+                                 f"'identity', got {lay.get('activation')!r} (add an identity layer after it)")
+            built.append(Layer.build(where, w, b, "identity"))
+            return FeedForward(built)
+        acts = _activation_list(_require(lay, "activation", where), w.shape[0], f"{where}.activation")
+        built.append(Layer(w, b, tuple(acts)))
+        prev = w.shape[0]
+    raise InputError("controller.layers: expected at least one layer")
 
 
 def load_problem(path: str | Path) -> Problem:
@@ -130,6 +206,8 @@ def load_problem(path: str | Path) -> Problem:
         data = yaml.safe_load(path.read_text(encoding="utf-8"))
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise InputError(f"{path.name}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    except RecursionError:
+        raise InputError(f"{path.name}: not valid YAML (nested too deeply)") from None
     if data is None:
         raise InputError(f"{path.name}: the file is empty")
     problem = problem_from_dict(data, path.parent)
@@ -141,7 +219,7 @@ def problem_from_dict(data: Any, base: Path = Path(".")) -> Problem:
     """Validate a parsed problem mapping and build the :class:`Problem`."""
     _check_keys(data, TOP_KEYS, "problem")
     name = _require(data, "name", "problem")
-    if not isinstance(name, str) or not re.fullmatch(r"[\w.-]+", name):
+    if not isinstance(name, str) or not re.fullmatch(r"[\w.-]+", name) or not name.strip("."):
         raise InputError(f"name: expected a file-name-safe string, got {name!r}")
     states = _names(_require(data, "states", "problem"), "states")
     n = len(states)
@@ -151,8 +229,10 @@ def problem_from_dict(data: Any, base: Path = Path(".")) -> Problem:
     ctrl = _controller(ctrl_spec, n, base)
     if ptype == "explicit":
         inputs = _names(data.get("inputs", ["u"]), "inputs")
-        if ctrl.n_out != len(inputs):
-            raise InputError(f"controller: output layer has {ctrl.n_out} outputs, expected {len(inputs)} (inputs {inputs})")
+        if set(inputs) & set(states):
+            raise InputError(f"inputs: names must differ from the states, got {inputs!r} and states {states!r}")
+        if ctrl.n_outputs != len(inputs):
+            raise InputError(f"controller: output layer has {ctrl.n_outputs} outputs, expected {len(inputs)} (inputs {inputs})")
         dyn = _require(plant, "dynamics", "plant")
         if not isinstance(dyn, list) or len(dyn) != n:
             raise InputError(f"plant.dynamics: expected a list of {n} expressions (one per state), got {dyn!r:.80}")
@@ -163,15 +243,17 @@ def problem_from_dict(data: Any, base: Path = Path(".")) -> Problem:
         loop = feedforward_loop(f, ctrl, states, sat, plant.get("saturation_form", "neuron"), name)
     elif ptype == "backward_euler":
         ts = _require(plant, "ts", "plant")
-        if not isinstance(ts, (int, float)) or isinstance(ts, bool) or not ts > 0:
+        if not isinstance(ts, (int, float)) or isinstance(ts, bool) or not 0 < ts < 1e300:
             raise InputError(f"plant.ts: expected a positive number, got {ts!r}")
         a = _matrix(_require(plant, "A", "plant"), "plant.A", (n, n))
-        b = _matrix(_require(plant, "B", "plant"), "plant.B", (n, ctrl.n_out))
-        nls = []
-        for k, item in enumerate(plant.get("nonlinearities", []) or []):
+        b = _matrix(_require(plant, "B", "plant"), "plant.B", (n, ctrl.n_outputs))
+        nls, nl_spec = [], plant.get("nonlinearities", []) or []
+        if not isinstance(nl_spec, list):
+            raise InputError(f"plant.nonlinearities: expected a list of {{activation, input, gain}}, got {nl_spec!r:.80}")
+        for k, item in enumerate(nl_spec):
             where = f"plant.nonlinearities[{k}]"
             _check_keys(item, {"activation", "input", "gain"}, where)
-            nls.append((make_activation(_require(item, "activation", where)),
+            nls.append((_activation(_require(item, "activation", where), f"{where}.activation"),
                         _matrix(_require(item, "input", where), f"{where}.input", (n,)),
                         _matrix(_require(item, "gain", where), f"{where}.gain", (n,))))
         loop = backward_euler_loop(a, b, float(ts), ctrl, nls, states, name)
@@ -185,7 +267,10 @@ def _with_analysis(name: str, description: str, loop, spec: Any, states: list[st
     method = spec.get("method", "global")
     if method not in METHODS:
         raise InputError(f"analysis.method: expected one of {', '.join(METHODS)}, got {method!r}")
-    region = [parse_polynomial(q, states, f"analysis.region[{i}]") for i, q in enumerate(spec.get("region", []) or [])]
+    region_spec = spec.get("region", []) or []
+    if not isinstance(region_spec, list):
+        raise InputError(f"analysis.region: expected a list of polynomial expressions, got {region_spec!r:.80}")
+    region = [parse_polynomial(q, states, f"analysis.region[{i}]") for i, q in enumerate(region_spec)]
     box = None
     if "box" in spec:
         arr = _matrix(spec["box"], "analysis.box", (len(states), 2))

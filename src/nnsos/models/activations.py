@@ -167,7 +167,9 @@ class SoftplusApprox(Activation):
 
     def forward(self, v):
         v = np.asarray(v, dtype=float)
-        return v / 2 + np.sqrt(self.c_sp + v * v / 4)
+        root = np.sqrt(self.c_sp + v * v / 4)
+        # for v << 0 use c / (root - v/2), which avoids the cancellation in v/2 + root
+        return np.where(v >= 0, v / 2 + root, self.c_sp / (root - v / 2))
 
     def derivative(self, v):
         v = np.asarray(v, dtype=float)

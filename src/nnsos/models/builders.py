@@ -1,5 +1,8 @@
 """Builders that bring plants and controllers into neuron form (:class:`~nnsos.models.loop.NeuralLoop`).
 
+Controllers are :class:`~nnsos.models.networks.FeedForward` networks (hidden layers, then the affine output
+layer ``layers[-1]``).
+
 * :func:`feedforward_loop` -- ``x+ = f(x, u)`` polynomial, ``u = phi(x)`` a feedforward network
   (``eq:OverallFFNeuralNet``), optional input saturation (one saturation neuron, or the paper's pair of ReLU
   neurons ``sat(u) = relu(u + 1) - relu(u - 1) - 1``);
@@ -10,54 +13,19 @@
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
 from nnsos.errors import DimensionError, InputError, expect_shape
 from nnsos.models.activations import Activation, Identity, ReLU, Saturation
 from nnsos.models.loop import NeuralLoop
+from nnsos.models.networks import FeedForward, Layer
 from nnsos.poly.polynomial import Polynomial
 
 
-@dataclass
-class Layer:
-    """One hidden layer ``phi(W z + b)`` with one activation per neuron."""
-
-    W: np.ndarray
-    b: np.ndarray
-    activations: list[Activation]
-
-
-@dataclass
-class Controller:
-    """Feedforward controller: hidden layers, then the affine output ``u = W_out lambda_last + b_out``."""
-
-    hidden: list[Layer]
-    W_out: np.ndarray
-    b_out: np.ndarray
-
-    @property
-    def n_in(self) -> int:
-        """Input dimension."""
-        return (self.hidden[0].W if self.hidden else self.W_out).shape[1]
-
-    @property
-    def n_out(self) -> int:
-        """Output dimension."""
-        return self.W_out.shape[0]
-
-    def validate(self, n_in: int) -> None:
-        """Check the shapes layer by layer (``DimensionError`` names the layer)."""
-        prev = n_in
-        for i, lay in enumerate(self.hidden):
-            expect_shape(f"controller.layers[{i}].W", lay.W.shape, (lay.W.shape[0], prev))
-            expect_shape(f"controller.layers[{i}].b", lay.b.shape, (lay.W.shape[0],))
-            if len(lay.activations) != lay.W.shape[0]:
-                raise DimensionError(f"controller.layers[{i}]: {lay.W.shape[0]} neurons but {len(lay.activations)} activations")
-            prev = lay.W.shape[0]
-        expect_shape("controller output layer W", self.W_out.shape, (self.W_out.shape[0], prev))
-        expect_shape("controller output layer b", self.b_out.shape, (self.W_out.shape[0],))
+def validate_controller(net: FeedForward, n_in: int) -> None:
+    """The controller's input dimension must match the state (its layer shapes are checked on construction)."""
+    if net.n_inputs != n_in:
+        raise DimensionError(f"controller: first layer W expects {net.n_inputs} inputs, the plant has {n_in} states")
 
 
 class _NeuronTable:
@@ -79,7 +47,7 @@ class _NeuronTable:
         self.names.append(name)
         return len(self.acts) - 1
 
-    def add_layer(self, inputs_c: np.ndarray, inputs_w: list[int] | None, layer: Layer, prefix: str) -> list[int]:
+    def add_layer(self, inputs_c: np.ndarray | None, inputs_w: list[int] | None, layer: Layer, prefix: str) -> list[int]:
         """Neurons ``phi(W z + b)`` where ``z`` is the state (``inputs_w is None``) or the neurons ``inputs_w``."""
         out = []
         for k in range(layer.W.shape[0]):
@@ -100,13 +68,14 @@ class _NeuronTable:
         return c, d, np.array(self.bias)
 
 
-def _controller_neurons(table: _NeuronTable, ctrl: Controller, inputs_c: np.ndarray | None, inputs_w: list[int] | None
+def _controller_neurons(table: _NeuronTable, ctrl: FeedForward, inputs_c: np.ndarray | None, inputs_w: list[int] | None
                         ) -> tuple[list[int], np.ndarray, np.ndarray]:
     """Add the hidden layers; return the last layer's neuron indices and the output map (W_out, b_out)."""
     last_w = inputs_w
-    for i, lay in enumerate(ctrl.hidden):
+    for i, lay in enumerate(ctrl.layers[:-1]):
         last_w = table.add_layer(inputs_c, None if (i == 0 and inputs_w is None) else last_w, lay, f"l{i + 1}_")
-    return last_w or [], ctrl.W_out, ctrl.b_out
+    out = ctrl.layers[-1]
+    return last_w or [], np.asarray(out.W, dtype=float), np.asarray(out.b, dtype=float)
 
 
 def _output_polys(nz: int, table: _NeuronTable, last: list[int], w_out: np.ndarray, b_out: np.ndarray,
@@ -126,7 +95,7 @@ def _output_polys(nz: int, table: _NeuronTable, last: list[int], w_out: np.ndarr
     return us
 
 
-def feedforward_loop(plant: list[Polynomial], controller: Controller, state_names: list[str] | None = None,
+def feedforward_loop(plant: list[Polynomial], controller: FeedForward, state_names: list[str] | None = None,
                      saturation: tuple[float, float] | None = None, saturation_form: str = "neuron",
                      name: str = "loop") -> NeuralLoop:
     """``x+ = f(x, sat(phi(x)))`` in neuron form.
@@ -143,8 +112,8 @@ def feedforward_loop(plant: list[Polynomial], controller: Controller, state_name
         ``"neuron"`` (one saturation neuron per input) or ``"relu_pair"`` (two ReLU neurons per input).
     """
     n = len(plant)
-    p = controller.n_out
-    controller.validate(n)
+    p = controller.n_outputs
+    validate_controller(controller, n)
     for i, f in enumerate(plant):
         if f.nvars != n + p:
             raise DimensionError(f"plant.dynamics[{i}]: expected a polynomial in {n + p} variables [x, u], got {f.nvars}")
@@ -179,7 +148,7 @@ def feedforward_loop(plant: list[Polynomial], controller: Controller, state_name
     return NeuralLoop(c_mat, d_mat, bias, table.acts, F, state_names or [], table.names, name=name)
 
 
-def backward_euler_loop(a: np.ndarray, b: np.ndarray, ts: float, controller: Controller,
+def backward_euler_loop(a: np.ndarray, b: np.ndarray, ts: float, controller: FeedForward,
                         nonlinearities: list[tuple[Activation, np.ndarray, np.ndarray]] | None = None,
                         state_names: list[str] | None = None, name: str = "loop") -> NeuralLoop:
     """``x+ = x + Ts (A x+ + B u+ + sum_k e_k psi_k(h_k . x+))`` with ``u+ = phi(x+)`` (implicit network).
@@ -191,7 +160,7 @@ def backward_euler_loop(a: np.ndarray, b: np.ndarray, ts: float, controller: Con
     n = a.shape[0]
     b = np.asarray(b, dtype=float).reshape(n, -1)
     expect_shape("plant.A", a.shape, (n, n))
-    controller.validate(n)
+    validate_controller(controller, n)
     table = _NeuronTable(n)
     xp = [table.add(np.eye(n)[i], {}, 0.0, Identity(), f"x{i + 1}p") for i in range(n)]
     nl_idx = []

@@ -88,7 +88,8 @@ def _activation(kind: str, params: Mapping[str, Any], where: str) -> Activation 
         act = SoftplusEnclosure(**{k: p.pop(k) for k in ("c_sp", "domain_bound") if k in p})
         t = float(p.pop("threshold", 20.0))
         # torch returns x for x > threshold; (t, t) lies in the enclosure iff lambda_sp(t) - t <= sqrt(Delta)
-        if act.domain_bound is None and act.c_sp / (np.sqrt(act.c_sp + t * t / 4) + t / 2) > act.sup_error:
+        inside = act.domain_bound is not None and act.domain_bound <= t
+        if not inside and act.c_sp / (np.sqrt(act.c_sp + t * t / 4) + t / 2) > act.sup_error:
             raise InputError(f"{where}: Softplus threshold {t} is too small for the softplus enclosure")
     else:
         makers = {"relu": ReLU, "identity": lambda: None, "tanh": TanhEnclosure, "sigmoid": SigmoidEnclosure,

@@ -25,7 +25,8 @@ from nnsos.examples.mpc.data import DataSettings, cache_dir as _cache_dir, load_
 from nnsos.examples.mpc.train import TrainSettings, forward, remove_offset, train
 from nnsos.examples.mpc.tube import A_PLANT, B_PLANT, TubeMPC, tube_mpc
 from nnsos.models.activations import ReLU
-from nnsos.models.builders import Controller, Layer, feedforward_loop
+from nnsos.models.builders import feedforward_loop
+from nnsos.models.networks import FeedForward, Layer
 from nnsos.models.loop import NeuralLoop
 from nnsos.poly.polynomial import Polynomial
 
@@ -113,12 +114,10 @@ def mpc_loop(weights: dict[str, np.ndarray], name: str = "mpc") -> NeuralLoop:
     layer), e.g. the output of :func:`build_mpc_network`.
     """
     n_layers = sum(1 for k in weights if k.startswith("W") and k[1:].isdigit())
-    hidden = []
-    for i in range(1, n_layers):
-        w, b = np.asarray(weights[f"W{i}"], dtype=float), np.asarray(weights[f"b{i}"], dtype=float)
-        hidden.append(Layer(w, b, [ReLU() for _ in range(w.shape[0])]))
-    ctrl = Controller(hidden, np.atleast_2d(np.asarray(weights[f"W{n_layers}"], dtype=float)),
-                      np.atleast_1d(np.asarray(weights[f"b{n_layers}"], dtype=float)))
+    layers = [Layer.build(f"W{i}", np.atleast_2d(np.asarray(weights[f"W{i}"], dtype=float)),
+                          np.atleast_1d(np.asarray(weights[f"b{i}"], dtype=float)),
+                          "relu" if i < n_layers else "identity") for i in range(1, n_layers + 1)]
+    ctrl = FeedForward(layers)
     x1, x2, u = Polynomial.variables(3)
     plant = [x1 * float(A_PLANT[0, 0]) + x2 * float(A_PLANT[0, 1]),
              x2 * float(A_PLANT[1, 1]) + u * float(B_PLANT[1, 0])]
