@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from nnsos.analysis.reduced import sg_terms
-from nnsos.examples import get_example, saturated
+from nnsos.check.simulation import converged
+from nnsos.examples import get_example
 from nnsos.models.activations import ReLU, SoftplusApprox
 from nnsos.models.loop import NeuralLoop
 from nnsos.models.semialgebraic import build_loop_sets
@@ -59,7 +60,7 @@ def test_sat_lqr_certified_regions_inside_true_roa(sat_results):
         assert r.verdict == "LAS", (method, r.reason)
         inside = pts[_inside(r, sets, pts)][:10_000]
         assert inside.shape[0] >= 10_000
-        assert np.all(saturated.empirical_roa(prob.loop, inside)), method
+        assert np.all(converged(prob.loop, inside)), method
 
 
 def test_sat_lqr_sequential_at_least_two_step(sat_results):

@@ -8,7 +8,10 @@ import pytest
 
 pytest.importorskip("daqp")
 
-from nnsos.examples.mpc import build_mpc_network, empirical_roa, mpc_loop  # noqa: E402
+from nnsos.check.simulation import empirical_roa  # noqa: E402
+
+BOX = (np.array([-4.0, -2.0]), np.array([4.0, 2.0]))
+from nnsos.examples.mpc import build_mpc_network, mpc_loop  # noqa: E402
 from nnsos.examples.mpc.data import DataSettings, load_or_generate, sample_points  # noqa: E402
 from nnsos.examples.mpc.train import TrainSettings, forward, remove_offset  # noqa: E402
 from nnsos.examples.mpc.tube import mpi_set, tube_mpc, zonotope_hrep  # noqa: E402
@@ -159,9 +162,9 @@ def test_lp_moves_output_layer_minimally():
 
 def test_empirical_roa_small(small_run):
     _, res, _ = small_run
-    mask, area = empirical_roa(mpc_loop(res), grid=40, steps=200)
-    assert mask.shape == (40, 40)
-    assert mask[20, 20]  # near the origin
+    mask, area = empirical_roa(mpc_loop(res), BOX, grid=40, steps=200)
+    assert mask.shape == (1600,)
+    assert mask.reshape(40, 40)[20, 20]  # near the origin
     assert 5.0 < area < 32.0
 
 
@@ -174,7 +177,7 @@ def test_full_size_run():
     loop = mpc_loop(res)
     loop.check_equilibrium()
     assert np.all(np.abs(meta["A_lin_eigenvalues"]) < 1)
-    _, area = empirical_roa(loop)
+    _, area = empirical_roa(loop, BOX)
     assert area > meta["feasible_area"]
 
 

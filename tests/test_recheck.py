@@ -178,9 +178,24 @@ def test_local_result_region(tmp_path):
     assert set(data["certificate"]) == {"local_sdp", "sublevel"}
     rep = recheck(data, samples=3000, starts=5)
     assert rep["verdict"] == "confirmed", rep["reason"]
-    assert len(rep["identities"]) == 2 and rep["binding"]["gamma"] >= data["region"]["level"]
+    assert len(rep["identities"]) == 2 and rep["binding"]["checked"] and rep["binding"]["level"]
+    assert rep["binding"]["gamma"] >= data["region"]["level"]
     # claiming a larger region than the certified sublevel set is caught
     grown = copy.deepcopy(data)
     grown["region"]["level"] = 2.0 * data["region"]["level"]
     rep = recheck(grown, samples=3000, starts=5)
     assert rep["verdict"] == "rejected" and "exceeds the certified gamma" in rep["reason"]
+
+
+def test_sequential_region(tmp_path):
+    res = nnsos("example", "sat1d", "--method", "sequential", "--out", str(tmp_path))
+    assert res.returncode == 0, res.stderr
+    res = nnsos("check", str(tmp_path / "result.json"), "--out", str(tmp_path / "c.json"), *FAST)
+    assert res.returncode == 0, res.stderr
+    rep = json.loads((tmp_path / "c.json").read_text())
+    assert rep["binding"]["lyapunov"] and rep["binding"]["region"]  # alpha itself is not bound ...
+    grown = _tampered(tmp_path / "result.json", tmp_path / "g.json",
+                      lambda d: d["region"].update(level=2.0 * d["region"]["level"]))
+    rep = recheck(json.loads(grown.read_text()), samples=3000, starts=5)
+    assert rep["verdict"] == "rejected"  # ... but a region beyond the true one (-2, 2) is falsified
+    assert rep["simulation"]["violations"] > 0 and rep["falsification"]["violations"] > 0

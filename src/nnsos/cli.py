@@ -33,7 +33,7 @@ def _fail(exc: BaseException, debug: bool) -> None:
 
 
 def _run(problem, method: Optional[str], solver: str, out: Optional[Path], debug: bool, time_limit: Optional[float]) -> None:
-    from nnsos.problem import run_method
+    from nnsos.problem import run_problem
     from nnsos.report.writer import write_outputs
 
     from nnsos.problem import METHODS
@@ -47,7 +47,7 @@ def _run(problem, method: Optional[str], solver: str, out: Optional[Path], debug
     console.print(f"[bold]nnsos[/bold] {problem.name}: method [cyan]{method}[/cyan], solver [cyan]{solver}[/cyan]")
     t0 = time.perf_counter()
     opts = {"time_limit": time_limit} if time_limit else None
-    result = run_method(problem, method, solver, opts, progress=lambda line: console.print(f"  [dim]{line}[/dim]"))
+    result = run_problem(problem, method, solver, opts, progress=lambda line: console.print(f"  [dim]{line}[/dim]"))
     data = write_outputs(result, problem, out)
     colour = "green" if result.certified else "yellow"
     console.print(f"verdict [bold {colour}]{result.verdict}[/bold {colour}]: {result.reason}")

@@ -6,6 +6,7 @@ Problem files (:mod:`nnsos.io.problem_file`) and built-in examples (:mod:`nnsos.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Callable
 
 import numpy as np
 
@@ -49,6 +50,9 @@ class Problem:
     settings: dict = field(default_factory=dict)
     description: str = ""
     source: dict = field(default_factory=dict)  # {"example": name} or {"file": path}: how to rebuild the loop
+    compare: tuple[str, ...] = ()  # further methods run in the same job, summarised under "comparison"
+    postprocess: Callable[["Problem", AnalysisResult], dict] | None = None  # problem-specific outputs
+    curves: list[tuple[np.ndarray, str]] = field(default_factory=list)  # extra closed curves for the plots
 
     def plot_box(self) -> tuple[np.ndarray, np.ndarray]:
         """The box for plots (default ``[-1, 1]^n``)."""
@@ -76,3 +80,38 @@ def run_method(problem: Problem, method: str | None = None, solver: str = "clara
     opts = LocalOptions(q=list(problem.region), box=problem.box, **overrides)
     return verify_local(sets, opts, solver, solver_options, sdp_only=(method == "local-sdp-only"),
                         reduced=(method == "reduced"))
+
+
+def region_area(problem: Problem, result: AnalysisResult, grid: int = 400) -> float | None:
+    """Area (volume) of the certified region inside the problem's box, on a lattice (``None`` if no region)."""
+    from nnsos.check.simulation import box_grid
+
+    if result.region is None or problem.box is None:
+        return None
+    sets = build_loop_sets(problem.loop)
+    pts, cell = box_grid(problem.box[0], problem.box[1], grid if problem.loop.n <= 2 else 20)
+    inside = sets.evaluator(result.region, result.region_vars)(pts) <= result.region_level
+    return float(inside.sum() * cell)
+
+
+def run_problem(problem: Problem, method: str | None = None, solver: str = "clarabel",
+                solver_options: dict | None = None, progress=None) -> AnalysisResult:
+    """The main method, then the comparison methods and the problem's own post-processing, in one job."""
+    result = run_method(problem, method, solver, solver_options, progress)
+    area = region_area(problem, result)
+    if area is not None:
+        result.extra["certified_area_in_box"] = area
+    comparison = {}
+    for other in problem.compare:
+        if other == (method or problem.method):
+            continue
+        if progress:
+            progress(f"comparison: method {other}")
+        res = run_method(problem, other, solver, solver_options, progress)
+        comparison[other] = {"verdict": res.verdict, "reason": res.reason, "timing": res.timing, "sdp": res.sdp,
+                             "certified_area_in_box": region_area(problem, res)}
+    if comparison:
+        result.extra["comparison"] = comparison
+    if problem.postprocess is not None:
+        result.extra.update(problem.postprocess(problem, result))
+    return result

@@ -251,18 +251,20 @@ def _in_cert_vars(p: Polynomial, names: list[str], cvars: list[str], lifting: di
 def _binding(data: dict, certs: dict) -> dict:
     """Are the reported ``lyapunov`` and ``region`` the polynomials the certificate proves things about?
 
-    ``V`` is the Gram leaf named ``P`` (global) or ``V`` (local, sequential); a region that is a sublevel
-    set of ``V`` must have its level below the certified ``gamma``: the scalar ``gamma`` (variant "fixed") or
-    the constant ``c`` of a multiplied ``c - V`` (blocks ``sigma_gamma*``); any other region must be the Gram
-    leaf ``sigma_q`` (sequential; its level ``alpha`` is a constant of the identities and not bound here).
-    Parts that cannot be located are reported as not checked (``"lyapunov"``/``"region"``: ``None``).
+    ``V`` is the Gram leaf named ``P`` (global) or ``V`` (local, sequential). A region that is a sublevel set
+    of ``V`` must have its level below the certified ``gamma``: the scalar ``gamma``, or the constant ``c`` of a
+    fixed ``c - V`` (variant "fixed") or of one multiplied by a ``sigma_gamma*`` block (variant "bisection"),
+    the smallest found. Any other region must be the Gram leaf ``sigma_q`` (sequential; its level ``alpha``
+    is a constant of the identities and is not bound here).
+    Parts that cannot be located are reported as not checked (``"lyapunov"``, ``"region"``, ``"level"``:
+    ``None``); ``checked`` is true when everything claimed was bound.
     """
     lyap, names = Polynomial.from_dict(data["lyapunov"]), list(data["lyapunov"]["vars"])
     region = Polynomial.from_dict(data["region"]) if data.get("region") is not None else None
     lifting = data.get("lifting") or {}
     same_region = region is not None and list(data["region"]["vars"]) == names and (region - lyap).max_abs_coef() <= (
         1e-12 * max(1.0, lyap.max_abs_coef()))
-    out: dict = {"lyapunov": None, "region": None, "gamma": None, "max_difference": 0.0}
+    out: dict = {"lyapunov": None, "region": None, "level": None, "gamma": None, "max_difference": 0.0}
     gammas: list[float] = []
     for label, cert in certs.items():
         cvars = list(cert["vars"])
@@ -278,28 +280,31 @@ def _binding(data: dict, certs: dict) -> dict:
                     out["max_difference"] = max(out["max_difference"], float(err))
             if node.get("op") == "linear" and node.get("vars") == ["gamma"]:
                 gammas.append(float(np.dot(_floats(node["scale"], "gamma"), _floats(node["values"], "gamma"))))
-            elif node.get("op") == "mul" and str(node["term"].get("gram", {}).get("block", "")).startswith("sigma_gamma"):
-                c = _poly(node["poly"], "sigma_gamma") + (v_c if v_c is not None else 0.0)
-                ok = v_c is not None and (c.nterms == 0 or (c.nterms == 1 and not c.exps.any()))
-                gammas.append(c.coefficient([0] * c.nvars) if ok else -np.inf)  # else: about another polynomial
+            elif node.get("op") in ("mul", "const") and v_c is not None:
+                mult = node["op"] == "mul" and str(node["term"].get("gram", {}).get("block", "")).startswith("sigma_gamma")
+                c = _poly(node["poly"], "gamma - V") + v_c  # constant iff the node is gamma - V
+                if c.nterms == 0 or (c.nterms == 1 and not c.exps.any()):
+                    gammas.append(c.coefficient([0] * c.nvars))
+                elif mult:
+                    gammas.append(-np.inf)  # sigma_gamma multiplies something other than gamma - V
     reasons = []
     if out["lyapunov"] is False:
         reasons.append("the reported lyapunov polynomial is not the certified V")
     if same_region:
-        out["gamma"] = min(gammas) if gammas else None
+        out["region"], out["gamma"] = out["lyapunov"], min(gammas) if gammas else None
         level = float(data["region"]["level"])
-        out["region"] = None if out["gamma"] is None else bool(level <= out["gamma"] + 1e-9 * max(1.0, abs(out["gamma"])))
-        if out["region"] is False:
+        out["level"] = None if out["gamma"] is None else bool(level <= out["gamma"] + 1e-9 * max(1.0, abs(out["gamma"])))
+        if out["level"] is False:
             reasons.append(f"the region level {level:.6g} exceeds the certified gamma {out['gamma']:.6g}")
     elif out["region"] is False:
         reasons.append("the reported region polynomial is not the certified sigma_q")
     out["ok"], out["reason"] = not reasons, "; ".join(reasons)
-    out["checked"] = out["lyapunov"] is not None and (region is None or out["region"] is not None)
+    out["checked"] = out["lyapunov"] is not None and (region is None or None not in (out["region"], out["level"]))
     return out
 
 
 # ------------------------------------------------------------------------------------------- falsification
-def _margins(loop, v: Polynomial, x: np.ndarray, inside: Callable | None, region: Polynomial | None,
+def _margins(loop, v: Callable, x: np.ndarray, inside: Callable | None, region: Callable | None,
              level: float) -> tuple[np.ndarray, np.ndarray]:
     """Decrease margin (min with the invariance margin for regions), two normalisations; ``+inf`` outside.
 
@@ -320,14 +325,14 @@ def _margins(loop, v: Polynomial, x: np.ndarray, inside: Callable | None, region
     return np.where(np.isnan(m1), np.inf, m1), np.where(np.isnan(m2), np.inf, m2)
 
 
-def falsify(loop, v: Polynomial, points: np.ndarray, starts: int = 20, inside: Callable | None = None,
-            region: Polynomial | None = None, level: float = 0.0) -> dict:
+def falsify(loop, v: Callable, points: np.ndarray, starts: int = 20, inside: Callable | None = None,
+            region: Callable | None = None, level: float = 0.0) -> dict:
     """Search for violations of the decrease (and invariance) condition: samples, then Nelder-Mead.
 
     Parameters
     ----------
     loop, v
-        The numeric closed loop (``loop.step``) and the claimed Lyapunov function in the state.
+        The numeric closed loop (``loop.step``) and the claimed Lyapunov function of the state (batched).
     points, starts
         Dense samples of the claimed region; how many of the worst (by the scale-free margin) start a
         local minimisation.
@@ -389,7 +394,19 @@ def _certificates(data: dict) -> dict:
     return certs
 
 
-def _initial_states(problem, region: Polynomial | None, level: float, samples: int, seed: int):
+def _state_function(p: Polynomial, names: list, loop) -> Callable:
+    """``x -> p(x)``, or ``x -> p(x, lambda(x))`` through the forward pass when ``p`` uses lifting variables."""
+    if list(names) == list(loop.state_names):
+        return p
+    from nnsos.models.semialgebraic import build_loop_sets
+
+    sets = build_loop_sets(loop)
+    if list(names) != list(loop.state_names) + sets.lifting_names():
+        raise _Unsound(f"polynomial variables {list(names)} are not the problem's states (and lifting variables)")
+    return sets.evaluator(p, list(names))
+
+
+def _initial_states(problem, region: Callable | None, level: float, samples: int, seed: int):
     """Simulation starts, falsification samples and membership test of the claim (global or region)."""
     from nnsos.check.simulation import sample_global, sample_region
 
@@ -467,10 +484,14 @@ def recheck(data: dict, samples: int = 20_000, seed: int = 20_251_212, starts: i
         reasons.append("certificate not proven: " + "; ".join(bad[:3]))
     if not out["binding"]["ok"]:
         reasons.append(out["binding"]["reason"])
-    if list(data["lyapunov"]["vars"]) != list(loop.state_names):
-        reasons.append(f"lyapunov variables {data['lyapunov']['vars']} are not the problem's states {loop.state_names}")
-        return {**out, "verdict": "rejected", "reason": "; ".join(reasons)}
-    steps = int(problem.settings.get("local" if local else "global", {}).get("steps", 30 if local else 10))
+    try:
+        v = _state_function(v, data["lyapunov"]["vars"], loop)
+        region = _state_function(region, data["region"]["vars"], loop) if local else None
+    except _Unsound as exc:
+        return {**out, "verdict": "rejected", "reason": "; ".join(reasons + [str(exc)])}
+    method = str(data.get("method", "local" if local else "global"))
+    key = "local" if method.startswith("local") else method
+    steps = int(problem.settings.get(key, {}).get("steps", 30 if local else 10))
     try:
         x0, dense, inside = _initial_states(problem, region, level, samples, seed)
     except _Unsound as exc:
@@ -487,6 +508,7 @@ def recheck(data: dict, samples: int = 20_000, seed: int = 20_251_212, starts: i
     if reasons:
         return {**out, "verdict": "rejected", "reason": "; ".join(reasons)}
     return {**out, "verdict": "confirmed",
-            "reason": (f"all {len(out['identities'])} identities proven independently, V matches the certificate"
-                       f"{'' if out['binding']['checked'] else ' (not checked)'}, re-simulation ({sim['n_samples']} "
+            "reason": (f"all {len(out['identities'])} identities proven independently, V and region "
+                       f"{'match the certificate' if out['binding']['checked'] else 'not fully bound to it'}, "
+                       f"re-simulation ({sim['n_samples']} "
                        f"samples) and falsification (worst margin {fal['worst_margin']:.3g}) clean")}

@@ -102,3 +102,30 @@ def check_trajectories(loop: NeuralLoop, lyap: Callable[[np.ndarray], np.ndarray
     conv = np.linalg.norm(x, axis=1) < np.maximum(1e-3, 0.5 * start_norm)
     return SimulationReport(n_pts, steps, int(dec.sum()), int(neg.sum()), int(inv.sum()),
                             float(min_margin) if np.isfinite(min_margin) else 0.0, float(conv.mean()) if n_pts else 0.0)
+
+
+def converged(loop: NeuralLoop, x0: np.ndarray, steps: int = 400, tol: float = 1e-3) -> np.ndarray:
+    """Which initial states end within ``tol`` of the origin after ``steps`` steps (diverging ones do not)."""
+    x = np.atleast_2d(np.asarray(x0, dtype=float))
+    with np.errstate(over="ignore", invalid="ignore"):
+        for _ in range(steps):
+            x = loop.step(x)
+            x = np.where(np.isfinite(x), np.clip(x, -1e8, 1e8), 1e8)
+    return np.linalg.norm(x, axis=1) < tol
+
+
+def box_grid(lo: np.ndarray, hi: np.ndarray, grid: int) -> tuple[np.ndarray, float]:
+    """Cell centres of a ``grid^n`` lattice of the box and the cell volume."""
+    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    cell = (hi - lo) / grid
+    axes = [lo[i] + cell[i] * (np.arange(grid) + 0.5) for i in range(lo.size)]
+    pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, lo.size)
+    return pts, float(np.prod(cell))
+
+
+def empirical_roa(loop: NeuralLoop, box: tuple, grid: int = 200, steps: int = 300, tol: float = 1e-3
+                  ) -> tuple[np.ndarray, float]:
+    """Empirical region of attraction on a lattice of the box: the convergence mask and its area (volume)."""
+    pts, cell = box_grid(box[0], box[1], grid)
+    mask = converged(loop, pts, steps, tol)
+    return mask, float(mask.sum() * cell)

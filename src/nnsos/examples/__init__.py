@@ -44,19 +44,63 @@ def _sat_lqr() -> Problem:
                    description="paper's saturated unstable plant with its LQR gain: local stability only")
 
 
-EXAMPLES: dict[str, Callable[[], Problem]] = {"msd": _msd, "counterexample": _counterexample, "sat1d": _sat1d,
-                                              "sat_lqr": _sat_lqr}
+def mpc_problem(epochs: int = 2000, samples_grid: int = 250, sequential: dict | None = None,
+                roa_grid: int = 200) -> Problem:
+    """The paper's MPC imitation (section "MPC Imitation"): tube MPC, data, training (all cached), then Algorithm 1
+    with the two-step method for comparison; ``epochs``/``samples_grid`` give the reduced CI variant."""
+    from nnsos.check.simulation import empirical_roa
+    from nnsos.examples import mpc
+    from nnsos.poly.polynomial import Polynomial
+
+    net = mpc.build_mpc_network(epochs=epochs, samples_grid=samples_grid)
+    meta = net["meta"]
+    loop = mpc.mpc_loop(net)
+    box = (np.array([-4.0, -2.0]), np.array([4.0, 2.0]))
+    x1, x2 = Polynomial.variables(2)
+    ext = np.abs(np.asarray(meta["feasible_extent"], dtype=float)).reshape(-1)
+    a, b = 0.9 * ext[0], 0.9 * ext[-1]
+    q = 1.0 - x1 * x1 / (a * a) - x2 * x2 / (b * b)
+
+    def post(problem: Problem, result) -> dict:
+        _, roa_area = empirical_roa(problem.loop, problem.box, grid=roa_grid, steps=300)
+        cert = result.extra.get("certified_area_in_box") or 0.0
+        feas = float(meta["feasible_area"])
+        return {"areas": {"box": [problem.box[0].tolist(), problem.box[1].tolist()], "certified": cert,
+                          "mpc_feasible_set": feas, "empirical_roa": roa_area,
+                          "certified_over_empirical": cert / roa_area if roa_area else None,
+                          "certified_over_mpc_feasible": cert / feas if feas else None},
+                "mpc": {"timings_s": meta["timings"], "loaded_from_cache": meta["loaded"], "K": meta["K"],
+                        "v_max": meta["v_max"], "n_Xf": meta["n_Xf"], "n_samples": meta["n_samples"],
+                        "n_feasible": meta["n_feasible"], "mse": meta["mse"], "lp": meta["lp"],
+                        "A_lin_eigenvalues": meta["A_lin_eigenvalues"]},
+                "paper": {"iterations": 7, "alpha_B": 2.84, "note": "the paper's own trained network"}}
+
+    seq = {"sigma_q": "quartic_sparse", **(sequential or {})}
+    return Problem("mpc", loop, "sequential", region=[q], box=box,
+                   settings={"sequential": seq, "local": {"lyapunov_degree": 2, "multiplier_degree": 4}},
+                   description="paper: ReLU network imitating a tube MPC; Algorithm 1 vs the two-step method",
+                   compare=("local",), postprocess=post,
+                   curves=[(np.asarray(meta["feasible_polygon"]), "MPC feasible set")])
+
+
+EXAMPLES: dict[str, tuple[str, Callable[[], Problem]]] = {
+    "msd": ("paper: implicit mass-spring-damper, global stability with a quartic V (default, make demo)", _msd),
+    "counterexample": ("paper Example 1: x+ = 2x over Q = {x^2 <= 1/4}; must never be certified", _counterexample),
+    "mpc": ("paper: ReLU network imitating a tube MPC; Algorithm 1 vs two-step (trains once, cached)", mpc_problem),
+    "sat1d": ("x+ = 1.5x - sat(x): locally, not globally stable; region of attraction (-2, 2)", _sat1d),
+    "sat_lqr": ("paper's saturated unstable plant with its LQR gain: local stability only", _sat_lqr),
+}
 
 
 def get_example(name: str) -> Problem:
     """Build a built-in example by name."""
     if name not in EXAMPLES:
         raise InputError(f"unknown example {name!r}; available: {', '.join(sorted(EXAMPLES))}")
-    problem = EXAMPLES[name]()
+    problem = EXAMPLES[name][1]()
     problem.source = {"example": name}
     return problem
 
 
 def describe() -> dict[str, str]:
     """Name -> one-line description of every example."""
-    return {name: build().description for name, build in EXAMPLES.items()}
+    return {name: text for name, (text, _) in EXAMPLES.items()}

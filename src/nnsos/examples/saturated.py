@@ -4,7 +4,8 @@
   with the unstable fixed point ``x = 2``. The region of attraction is exactly ``(-2, 2)``.
 * ``sat_lqr``: the paper's open-loop-unstable plant ``x+ = A x + B sat(K x)`` (``A = [[1, 0.1], [0, 1.05]]``,
   ``B = [0, 0.1]``) with its LQR gain for ``Q = 5 I``, ``R = 1``; no controller can make it globally stable
-  (``|x2| >= 2`` is invariant). Its region of attraction is computed by simulation (:func:`empirical_roa`).
+  (``|x2| >= 2`` is invariant). Its region of attraction is computed by simulation
+  (:func:`nnsos.check.simulation.empirical_roa`).
 """
 from __future__ import annotations
 
@@ -38,12 +39,3 @@ def sat_lqr() -> NeuralLoop:
     x1, x2, w = Polynomial.variables(3)
     f = [x1 + 0.1 * x2, 1.05 * x2 + 0.1 * w]
     return NeuralLoop(k, np.zeros((1, 1)), np.zeros(1), [Saturation(-1, 1)], f, ["x1", "x2"], ["sat_u"], name="sat_lqr")
-
-
-def empirical_roa(loop: NeuralLoop, x0: np.ndarray, steps: int = 400, tol: float = 1e-3) -> np.ndarray:
-    """Which initial states converge (``|x_steps| < tol``)."""
-    x = np.atleast_2d(np.asarray(x0, dtype=float))
-    for _ in range(steps):
-        x = loop.step(x)
-        x = np.where(np.isfinite(x), x, 1e6)
-    return np.linalg.norm(x, axis=1) < tol

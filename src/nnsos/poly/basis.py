@@ -79,14 +79,28 @@ def contains_rows(haystack: np.ndarray, needles: np.ndarray) -> np.ndarray:
     return np.isin(inverse[haystack.shape[0]:], inverse[:haystack.shape[0]])
 
 
+_PRUNE_CACHE: dict[bytes, np.ndarray] = {}
+_PRUNE_CACHE_SIZE = 256
+
+
 def newton_prune(basis: np.ndarray, support: np.ndarray) -> np.ndarray:
     """Keep the rows ``b`` of ``basis`` with ``2 b`` in the convex hull of ``support`` (Reznick's theorem).
 
     A polynomial with exponent set ``support`` can only be SOS on monomials in half its Newton polytope;
-    the others must have zero Gram rows and are removed. Membership is decided by one small LP per row.
+    the others must have zero Gram rows and are removed. Membership is decided by one small LP per row;
+    results are memoised on the exponent data (a sequence of SDPs repeats the same structure).
     """
     if basis.shape[0] == 0 or support.shape[0] == 0:
         return basis[:0]
+    key = b"%d|" % basis.shape[1] + np.ascontiguousarray(basis).tobytes() + b"|" + np.ascontiguousarray(support).tobytes()
+    if key not in _PRUNE_CACHE:
+        if len(_PRUNE_CACHE) >= _PRUNE_CACHE_SIZE:
+            _PRUNE_CACHE.pop(next(iter(_PRUNE_CACHE)))
+        _PRUNE_CACHE[key] = _newton_prune(basis, support)
+    return _PRUNE_CACHE[key].copy()
+
+
+def _newton_prune(basis: np.ndarray, support: np.ndarray) -> np.ndarray:
     pts = support.astype(float)
     m = pts.shape[0]
     keep = []

@@ -62,7 +62,8 @@ def make_figures(result: AnalysisResult, problem: Problem, out: Path) -> list[Pa
             for i, q in enumerate(problem.region):
                 regions.append((-q, 0.0, f"Q (q{i} >= 0)"))
         figs.append(plots.phase_portrait(problem.loop, lo, hi, out / "phase_portrait.png", lyap, regions,
-                                         title=f"{problem.name}: {result.verdict} ({result.method})"))
+                                         title=f"{problem.name}: {result.verdict} ({result.method})",
+                                         extra_curves=problem.curves))
     if problem.name == "msd":
         figs.append(plots.activation_comparison(out / "activations.png"))
     if problem.name == "counterexample":
@@ -89,7 +90,12 @@ def write_report(result: AnalysisResult, problem: Problem, data: dict, figs: lis
     if "lyapunov_gram" in data:
         lines += ["Eigenvalues of P: " + ", ".join(f"{e:.4g}" for e in data["lyapunov_gram"]["P_eigenvalues"]), ""]
     if result.region is not None:
-        lines += [f"## Certified region: {{x : V(x) <= {result.region_level:.6g}}}", ""]
+        lines += [f"## Certified region: {{p <= {result.region_level:.6g}}}", "", "```",
+                  result.region.to_string(result.region_vars, 6), "```", ""]
+    for key in ("certified_area_in_box", "areas", "comparison", "sequential"):
+        if key in data:
+            body = data[key] if key != "sequential" else {k: v for k, v in data[key].items() if k != "regions"}
+            lines += [f"## {key}", "", "```", json.dumps(body, indent=1)[:4000], "```", ""]
     for f in figs:
         lines += [f"![{f.stem}]({f.name})", ""]
     path.write_text("\n".join(lines), encoding="utf-8")

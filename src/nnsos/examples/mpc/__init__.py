@@ -10,7 +10,7 @@ Stages, each cached under ``results/.cache/mpc/`` (or ``cache_dir``) and run onl
 4. the output-layer LP ``eq:LocallyLinearStableSystemTubeBasedMPCRemoveOffsetOptimizationProblem``.
 
 :func:`mpc_loop` closes the loop ``x+ = A x + B sat(phi(x))`` (``eq:LocallyStableLinearSystemOpenLoopDefinition``,
-saturation as the paper's pair of ReLU neurons) and :func:`empirical_roa` estimates its region of
+saturation as the paper's pair of ReLU neurons); :func:`nnsos.check.simulation.empirical_roa` estimates its region of
 attraction by simulation.
 """
 from __future__ import annotations
@@ -30,7 +30,7 @@ from nnsos.models.networks import FeedForward, Layer
 from nnsos.models.loop import NeuralLoop
 from nnsos.poly.polynomial import Polynomial
 
-__all__ = ["build_mpc_network", "mpc_loop", "empirical_roa", "feasible_set_cached", "tube_mpc", "TubeMPC",
+__all__ = ["build_mpc_network", "mpc_loop", "feasible_set_cached", "tube_mpc", "TubeMPC",
            "DataSettings", "TrainSettings", "forward"]
 
 
@@ -123,25 +123,6 @@ def mpc_loop(weights: dict[str, np.ndarray], name: str = "mpc") -> NeuralLoop:
              x2 * float(A_PLANT[1, 1]) + u * float(B_PLANT[1, 0])]
     return feedforward_loop(plant, ctrl, ["x1", "x2"], saturation=(-1.0, 1.0), saturation_form="relu_pair",
                             name=name)
-
-
-def empirical_roa(loop: NeuralLoop, box: tuple = ([-4.0, -2.0], [4.0, 2.0]), grid: int = 200, steps: int = 300,
-                  tol: float = 1e-3) -> tuple[np.ndarray, float]:
-    """Estimate the region of attraction by simulating a ``grid x grid`` lattice of cell centres.
-
-    A point counts as attracted when ``|x| < tol`` after ``steps`` steps. Returns the boolean mask
-    (``(grid, grid)``, index ``[i, j]`` for ``x1`` cell ``i`` and ``x2`` cell ``j``) and its area
-    (count times the cell area) inside ``box``.
-    """
-    lo, hi = (np.asarray(v, dtype=float) for v in box)
-    cell = (hi - lo) / grid
-    axes = [lo[i] + cell[i] * (np.arange(grid) + 0.5) for i in range(2)]
-    x = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 2)
-    with np.errstate(over="ignore", invalid="ignore"):
-        for _ in range(steps):
-            x = loop.step(x)
-    mask = (np.linalg.norm(x, axis=1) < tol).reshape(grid, grid)
-    return mask, float(mask.sum() * cell.prod())
 
 
 def _summary(result: dict) -> str:  # pragma: no cover - convenience for the command line
