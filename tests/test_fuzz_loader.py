@@ -12,6 +12,7 @@ from __future__ import annotations
 import copy
 import os
 import random
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -54,15 +55,22 @@ MATRICES = st.one_of(
 ACTIVATION_SPECS = st.fixed_dictionaries(
     {"name": st.one_of(st.sampled_from(sorted(ACTIVATIONS)), TEXT, st.none(), st.lists(NUMBERS, max_size=2))},
     optional={k: st.one_of(NUMBERS, TEXT, st.lists(NUMBERS, max_size=2)) for k in ("c_sp", "c_tanh", "slope", "lo", "hi", "x")})
+PATHS = st.one_of(TEXT, st.sampled_from(["README.md", "problems", "problems/msd.yaml", "pyproject.toml", ".", "",
+                                           "x" * 300, "a\x00b", "../" * 40, "/dev/null", "/proc/self/status"]))
+CONTROLLER_FILES = st.builds(lambda key, path, extra: {key: path, **extra},
+                             st.sampled_from(["file", "csv_dir", "state_dict"]), PATHS,
+                             st.dictionaries(st.sampled_from(["activation", "architecture"]),
+                                             st.one_of(TEXT, ACTIVATION_SPECS, st.lists(NUMBERS, max_size=3)), max_size=2))
 VALUES = st.one_of(st.none(), st.booleans(), NUMBERS, TEXT, MATRICES, ACTIVATION_SPECS, st.lists(ACTIVATION_SPECS, max_size=3),
-                   st.lists(TEXT, max_size=3), st.dictionaries(TEXT, st.one_of(NUMBERS, TEXT), max_size=3))
+                   CONTROLLER_FILES, st.lists(TEXT, max_size=3), st.dictionaries(TEXT, st.one_of(NUMBERS, TEXT), max_size=3))
 YAML_SNIPPETS = ["&a [*a]", "!!set {1, 2}", "2001-12-14", ".inf", "-.inf", ".nan", "~", "!!binary aGk=", "[" * 300,
                  "{a: " * 200, "!!python/name:os.system", "? [1, 2]\n: 3", "<<: {x: 1}", "\t", "'", "\"\\x\"", "0x1F",
                  "1e999", "1_000", "0o17", "- - - -", "yes", "*undefined"]
 OPS = ("replace", "delete", "add", "reshape", "wrap")
 KNOWN_KEYS = sorted({"name", "states", "inputs", "plant", "controller", "analysis", "type", "dynamics", "ts", "A", "B",
                      "nonlinearities", "input", "gain", "activation", "layers", "W", "b", "method", "region", "box",
-                     "lyapunov_degree", "input_saturation", "saturation_form", "sublevel", "seed"})
+                     "lyapunov_degree", "input_saturation", "saturation_form", "sublevel", "seed", "file", "csv_dir",
+                     "state_dict", "architecture"})
 
 
 def _paths(node, prefix: tuple = ()) -> list[tuple]:
@@ -164,6 +172,62 @@ def test_fuzz_loader_many(case, fuzz_dir):
         _load_text(case, fuzz_dir)
     else:
         assert_clean(problem_from_dict, case)
+
+
+def _with(base: dict, path: tuple, value) -> dict:
+    doc = copy.deepcopy(base)
+    node = doc
+    for k in path[:-1]:
+        node = node[k]
+    node[path[-1]] = value
+    return doc
+
+
+# loader bugs found by the fuzz and by probing around it: each used to escape as TypeError, OverflowError,
+# PolynomialInvariantError, RecursionError, BadZipFile, OSError, to hang (x^9^9^9), or to evaluate attribute access
+REGRESSIONS = [
+    (EXPLICIT, ("analysis", "region"), True, "analysis.region: expected a list"),
+    (MSD, ("plant", "nonlinearities"), True, "plant.nonlinearities: expected a list"),
+    (MSD, ("controller", "layers", 0, "W"), [[10**400, 1.0], [1.0, 1.0]], "expected a numeric matrix"),
+    (MSD, ("plant", "ts"), 10**400, "plant.ts: expected a positive number"),
+    (EXPLICIT, ("plant", "dynamics", 0), float("inf"), "expected a finite number"),
+    (EXPLICIT, ("analysis", "region", 0), 10**400, "expected a finite number"),
+    (EXPLICIT, ("plant", "dynamics", 0), "1e308*1e308*x1", "overflow to infinity"),
+    (EXPLICIT, ("plant", "dynamics", 0), "x1^9^9^9", "powers must be integer literals"),
+    (EXPLICIT, ("plant", "dynamics", 0), "x1^99999999999999999999", "powers must be integer literals"),
+    (EXPLICIT, ("plant", "dynamics", 0), "((x1+x2+u)^50)^50", "expands beyond degree"),
+    (EXPLICIT, ("plant", "dynamics", 0), "I*x1", "unknown variable"),
+    (EXPLICIT, ("plant", "dynamics", 0), "x1.__class__", "expected a polynomial expression"),
+    (EXPLICIT, ("inputs",), ["x1"], "inputs: names must differ from the states"),
+    (MSD, ("controller", "layers", 0, "activation"), {"name": [1]}, "string 'name'"),
+    (MSD, ("controller", "layers", 0, "activation"), ["relu", {"name": {"a": 1}}], "string 'name'"),
+    (MSD, ("plant", "nonlinearities", 0, "activation"), {"name": None}, "string 'name'"),
+    (MSD, ("controller",), {"file": "x" * 5000}, "not found"),
+    (MSD, ("controller",), {"file": "README.md", "activation": {"name": [1]}}, "string 'name'"),
+    (MSD, ("name",), "..", "file-name-safe"),
+]
+
+
+@pytest.mark.parametrize("base,path,value,message", REGRESSIONS)
+def test_loader_regressions(base, path, value, message):
+    with pytest.raises(InputError, match=re.escape(message)):
+        problem_from_dict(_with(base, path, value))
+
+
+@pytest.mark.parametrize("text,message", [("[" * 5000, "nested too deeply"), ("{a: " * 3000, "nested too deeply"),
+                                          ("{1: 2, foo: 3}", "unknown entries 1, foo")])
+def test_yaml_regressions(tmp_path, text, message):
+    (tmp_path / "p.yaml").write_text(text)
+    with pytest.raises(InputError, match=re.escape(message)):
+        load_problem(tmp_path / "p.yaml")
+
+
+def test_corrupt_controller_archive(tmp_path):
+    (tmp_path / "net.npz").write_bytes(b"PK\x03\x04 not really a zip archive")
+    doc = _with(MSD, ("controller",), {"file": "net.npz", "activation": "relu"})
+    (tmp_path / "p.yaml").write_text(yaml.safe_dump(doc))
+    with pytest.raises(InputError, match="controller.file: cannot read"):
+        load_problem(tmp_path / "p.yaml")
 
 
 def _bad_files(count: int, seed: int = 7) -> list[str]:

@@ -93,3 +93,27 @@ def test_sequential_records_iterations():
     assert its and all(rec["alpha_B"] >= rec["alpha_A"] * (1 - 1e-12) for rec in its)
     alphas = [rec["alpha_B"] for rec in its]
     assert alphas == sorted(alphas)
+
+
+def test_parallel_line_search_gives_sequential_result():
+    prob = get_example("sat1d")
+    runs = {}
+    for workers in (1, 2):
+        prob.settings["sequential"] = {"workers": workers}
+        r = run_method(prob, "sequential")
+        runs[workers] = [(it["alpha_A"], it["alpha_B"]) for it in r.extra["sequential"]["iterations"]]
+    assert runs[1] == runs[2]
+
+
+def test_problem_file_sequential_settings():
+    from nnsos.errors import InputError
+    from nnsos.io.problem_file import problem_from_dict
+
+    base = {"name": "s", "states": ["x"], "plant": {"dynamics": ["1.5*x - 0.5*u"], "input_saturation": [-1, 1]},
+            "controller": {"layers": [{"W": [[1.0]], "b": [0.0], "activation": "identity"}]},
+            "analysis": {"method": "sequential", "box": [[-3, 3]], "sequential": {"max_iter": 3, "alpha0": 0.05}}}
+    prob = problem_from_dict(base)
+    assert prob.settings["sequential"] == {"max_iter": 3, "alpha0": 0.05}
+    base["analysis"]["sequential"] = {"max_iter": -1}
+    with pytest.raises(InputError, match=r"analysis\.sequential\.max_iter"):
+        problem_from_dict(base)

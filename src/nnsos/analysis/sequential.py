@@ -12,11 +12,13 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
+from functools import partial
 from typing import Callable
 
 import numpy as np
 import scipy.linalg as la
 
+from nnsos.analysis.line_search import Evaluator, bisection
 from nnsos.analysis.result import AnalysisResult
 from nnsos.analysis.sequential_sdp import SequentialSDP, build_sequential_sdp
 from nnsos.check.certificate import CertificateReport, check_certificate
@@ -37,6 +39,7 @@ class SequentialOptions:
     lyapunov_degree: int = 2
     sigma_q: str = "quadratic"
     eq_degree: int = 0
+    workers: int = 2
     box: tuple[np.ndarray, np.ndarray] | None = None
     samples: int = 10_000
     steps: int = 30
@@ -74,38 +77,41 @@ class Trace:
 ProgressFn = Callable[[str], None]
 
 
-def _attempt(sets: LoopSets, alpha: float, opts: SequentialOptions, kind: str, trace: Trace, solver: str,
-             sopts: dict, **kw) -> Step | None:
-    """Build and solve one SDP; a :class:`Step` only if the certificate check proves it."""
+def _attempt(sets: LoopSets, opts: SequentialOptions, kind: str, solver: str, sopts: dict, kw: dict,
+             alpha: float) -> tuple[Step | None, str]:
+    """Build and solve one SDP; a :class:`Step` only if the certificate check proves it (runs in workers)."""
     sdp = build_sequential_sdp(sets, alpha, opts.lyapunov_degree, sigma_q_kind=opts.sigma_q, eq_degree=opts.eq_degree,
                                **kw)
     sol = sdp.program.solve(solver, **sopts)
-    trace.sdps += 1
     key = sol.status.value
     rep = check_certificate(sdp.program, sol.x) if sol.ok else None
     if rep is not None and not rep.sound:
         key += "/unsound"
-    trace.statuses[key] = trace.statuses.get(key, 0) + 1
-    return Step(kind, alpha, sdp, sol, rep) if rep is not None and rep.sound else None
+    return (Step(kind, alpha, sdp, sol, rep) if rep is not None and rep.sound else None), key
 
 
-def line_search(feasible: Callable[[float], Step | None], lo: float, width: float, rel_tol: float,
-                best: Step | None, progress: ProgressFn, label: str) -> Step | None:
-    """Bisection on ``[lo, lo + width]`` with ``lo`` known feasible (``best``); tries ``lo + width`` first."""
-    hi = lo + width
-    step = feasible(hi)
-    progress(f"{label}: alpha {hi:.5g} {'feasible' if step else 'infeasible'}")
-    if step is not None:
-        return step
-    while (hi - lo) > rel_tol * max(lo, 1e-12):
-        mid = 0.5 * (lo + hi)
-        step = feasible(mid)
-        progress(f"{label}: alpha {mid:.5g} {'feasible' if step else 'infeasible'}")
-        if step is not None:
-            lo, best = mid, step
-        else:
-            hi = mid
-    return best
+class _Runner:
+    """Feasibility oracle of problem A or B for the line search, counting SDPs and statuses."""
+
+    def __init__(self, sets: LoopSets, opts: SequentialOptions, solver: str, sopts: dict, trace: Trace,
+                 pool: Evaluator, progress: ProgressFn) -> None:
+        self.sets, self.opts, self.solver, self.sopts = sets, opts, solver, sopts
+        self.trace, self.pool, self.progress = trace, pool, progress
+
+    def many(self, kind: str, kw: dict, alphas: list[float]) -> list[Step | None]:
+        out = self.pool.map(partial(_attempt, self.sets, self.opts, kind, self.solver, self.sopts, kw), alphas)
+        for _, key in out:
+            self.trace.sdps += 1
+            self.trace.statuses[key] = self.trace.statuses.get(key, 0) + 1
+        return [step for step, _ in out]
+
+    def one(self, kind: str, kw: dict, alpha: float) -> Step | None:
+        return self.many(kind, kw, [alpha])[0]
+
+    def search(self, kind: str, kw: dict, lo: float, best: Step | None, label: str) -> Step | None:
+        report = lambda a, ok: self.progress(f"{label}: alpha {a:.5g} {'feasible' if ok else 'infeasible'}")  # noqa: E731
+        return bisection(partial(self.many, kind, kw), lo, self.opts.delta_alpha, self.opts.rel_tol, best,
+                         self.pool.workers, report)
 
 
 def initial_sigma_q(sets: LoopSets) -> tuple[Polynomial | None, str]:
@@ -127,33 +133,35 @@ def initial_sigma_q(sets: LoopSets) -> tuple[Polynomial | None, str]:
 def algorithm1(sets: LoopSets, opts: SequentialOptions, solver: str = "clarabel", sopts: dict | None = None,
                progress: ProgressFn = lambda s: None) -> tuple[Step | None, Trace, str]:
     """Run Algorithm 1; returns the last certified step (or ``None``), the trace and a message."""
-    sopts = sopts or {}
     trace = Trace()
     sq, msg = initial_sigma_q(sets)
     if sq is None:
         return None, trace, msg
+    with Evaluator(opts.workers) as pool:
+        run = _Runner(sets, opts, solver, sopts or {}, trace, pool, progress)
+        return _iterate(run, sq, opts, trace, progress)
+
+
+def _iterate(run: _Runner, sq: Polynomial, opts: SequentialOptions, trace: Trace, progress: ProgressFn
+             ) -> tuple[Step | None, Trace, str]:
     alpha = opts.alpha0
     first = None
     for _ in range(8):  # back off alpha_0 until problem A is feasible (the Algorithm's ENSURE clause)
-        first = _attempt(sets, alpha, opts, "A", trace, solver, sopts, sigma_q=sq)
+        first = run.one("A", {"sigma_q": sq}, alpha)
         if first is not None:
             break
         alpha *= 0.25
     if first is None:
         return None, trace, f"problem A infeasible for sigma_q = x^T P x down to alpha = {alpha * 4:.3g}"
-    best = first
-    alpha_b = alpha
+    best, alpha_b = first, alpha
     t0 = time.perf_counter()
     for it in range(1, opts.max_iter + 1):
-        sq_fixed = best.sigma_q()
-        step_a = line_search(lambda a: _attempt(sets, a, opts, "A", trace, solver, sopts, sigma_q=sq_fixed),
-                             alpha_b, opts.delta_alpha, opts.rel_tol, best, progress, f"iter {it} A")
-        fixed = (step_a.value(step_a.sdp.m_V), step_a.value(step_a.sdp.m_Q))
-        prev = (step_a.sigma_q(), step_a.alpha)
-        step_b = line_search(lambda a: _attempt(sets, a, opts, "B", trace, solver, sopts, fixed=fixed, previous=prev),
-                             step_a.alpha, opts.delta_alpha, opts.rel_tol, None, progress, f"iter {it} B")
+        step_a = run.search("A", {"sigma_q": best.sigma_q()}, alpha_b, best, f"iter {it} A")
+        kw_b = {"fixed": (step_a.value(step_a.sdp.m_V), step_a.value(step_a.sdp.m_Q)),
+                "previous": (step_a.sigma_q(), step_a.alpha)}
+        step_b = run.search("B", kw_b, step_a.alpha, None, f"iter {it} B")
         if step_b is None:  # B at exactly alpha^A is feasible in exact arithmetic (sigma_q = sigma_q^A)
-            step_b = _attempt(sets, step_a.alpha, opts, "B", trace, solver, sopts, fixed=fixed, previous=prev)
+            step_b = run.one("B", kw_b, step_a.alpha)
         new = step_b or step_a
         rec = {"iteration": it, "alpha_A": step_a.alpha, "alpha_B": step_b.alpha if step_b else None,
                "sigma_q_A": step_a.sigma_q(), "sigma_q_B": step_b.sigma_q() if step_b else None,

@@ -7,13 +7,14 @@ The format is documented in the README ("Problem files"); ``load_problem`` is it
 from __future__ import annotations
 
 import re
+import zipfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import yaml
 
-from nnsos.errors import InputError
+from nnsos.errors import InputError, NNSOSError
 from nnsos.models.activations import make_activation
 from nnsos.models.builders import backward_euler_loop, feedforward_loop, ren_loop
 from nnsos.models.networks import FeedForward, Layer
@@ -24,7 +25,9 @@ TOP_KEYS = {"name", "description", "states", "inputs", "plant", "controller", "a
 PLANT_KEYS = {"type", "dynamics", "input_saturation", "saturation_form", "ts", "A", "B", "nonlinearities"}
 CONTROLLER_KEYS = {"layers", "file", "csv_dir", "state_dict", "architecture", "activation"}
 ANALYSIS_KEYS = {"method", "lyapunov_degree", "products", "samples", "steps", "region", "box", "multiplier_degree",
-                 "sublevel", "bisection_steps", "seed"}
+                 "sublevel", "bisection_steps", "seed", "sequential"}
+SEQUENTIAL_KEYS = {"alpha0": float, "delta_alpha": float, "rel_tol": float, "max_iter": int, "lyapunov_degree": int,
+                   "sigma_q": str, "eq_degree": int, "workers": int, "samples": int, "steps": int, "seed": int}
 _EXPR_OK = re.compile(r"^[\w\s.+\-*/^()]*$")
 _TOKEN = re.compile(r"\d+\.?\d*(?:[eE][+-]?\d+)?|\.\d+(?:[eE][+-]?\d+)?|[^\W\d]\w*|\*\*|[-+*/^()]")
 MAX_DEGREE = 100  # of any expression in a problem file
@@ -163,16 +166,28 @@ def _controller(spec: dict, n_in: int, base: Path) -> FeedForward:
         raise InputError(f"controller: expected exactly one of layers, file, csv_dir, state_dict; got {sources or 'none'}")
     if "layers" not in spec:
         path = base / str(spec[sources[0]])
-        if not path.exists():
-            raise InputError(f"controller.{sources[0]}: {str(path)!r} not found")
-        if sources[0] == "file":
-            net = FeedForward.from_npz(path, spec.get("activation"))
-        elif sources[0] == "csv_dir":
-            net = FeedForward.from_csv_dir(path, _require(spec, "activation", "controller"))
-        else:
-            from nnsos.models.torch_import import load_state_dict_file
+        try:
+            found = path.exists()
+        except (OSError, ValueError):  # name too long, embedded null byte
+            found = False
+        if not found:
+            raise InputError(f"controller.{sources[0]}: {str(path)!r:.200} not found")
+        if isinstance(spec.get("activation"), dict) and not isinstance(spec["activation"].get("name"), str):
+            raise InputError(f"controller.activation: expected a name or a mapping with a string 'name', "
+                             f"got {spec['activation']!r:.80}")
+        try:
+            if sources[0] == "file":
+                net = FeedForward.from_npz(path, spec.get("activation"))
+            elif sources[0] == "csv_dir":
+                net = FeedForward.from_csv_dir(path, _require(spec, "activation", "controller"))
+            else:
+                from nnsos.models.torch_import import load_state_dict_file
 
-            net = load_state_dict_file(path, _require(spec, "architecture", "controller"))
+                net = load_state_dict_file(path, _require(spec, "architecture", "controller"))
+        except NNSOSError:
+            raise
+        except (OSError, ValueError, TypeError, KeyError, EOFError, zipfile.BadZipFile) as exc:
+            raise InputError(f"controller.{sources[0]}: cannot read {str(path)!r}: {type(exc).__name__}: {exc}") from None
         if net.n_inputs != n_in:
             raise InputError(f"controller.{sources[0]}: the network takes {net.n_inputs} inputs, expected {n_in} states")
         return net
@@ -285,4 +300,21 @@ def _with_analysis(name: str, description: str, loop, spec: Any, states: list[st
             raise InputError(f"analysis.{key}: expected a non-negative integer, got {spec[key]!r}")
     if "lyapunov_degree" in spec and spec["lyapunov_degree"] % 2:
         raise InputError(f"analysis.lyapunov_degree: expected an even degree, got {spec['lyapunov_degree']}")
-    return Problem(name, loop, method, region, box, {"global": glob, "local": local}, str(description))
+    seq = _sequential_settings(spec.get("sequential", {}) or {})
+    return Problem(name, loop, method, region, box, {"global": glob, "local": local, "sequential": seq}, str(description))
+
+
+def _sequential_settings(spec: Any) -> dict:
+    """``analysis.sequential``: Algorithm 1 settings (``alpha0``, ``delta_alpha``, ``rel_tol``, ``max_iter``, ...)."""
+    _check_keys(spec, set(SEQUENTIAL_KEYS), "analysis.sequential")
+    out = {}
+    for key, value in spec.items():
+        kind = SEQUENTIAL_KEYS[key]
+        ok = isinstance(value, str) if kind is str else (
+            isinstance(value, (int, float)) and not isinstance(value, bool) and (kind is float or float(value).is_integer()))
+        if not ok or (kind is not str and not value > 0 and key not in ("seed", "eq_degree")):
+            raise InputError(f"analysis.sequential.{key}: expected a positive {kind.__name__}, got {value!r}")
+        out[key] = kind(value)
+    if out.get("sigma_q", "quadratic") not in ("quadratic", "quartic", "quartic_sparse"):
+        raise InputError(f"analysis.sequential.sigma_q: expected quadratic, quartic or quartic_sparse, got {out['sigma_q']!r}")
+    return out

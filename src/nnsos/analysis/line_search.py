@@ -1,0 +1,74 @@
+"""Bisection line search for Algorithm 1, optionally evaluating several SDPs at once on local cores.
+
+The parallel search is *speculative bisection*: when the sequential bisection needs the point ``p``, the
+pool also evaluates the points it would visit next if ``p`` and its successors were infeasible (the common
+case late in Algorithm 1). Decisions still use the true answers in the sequential order, so the result is
+exactly the one of the sequential search; only the wall time changes.
+"""
+from __future__ import annotations
+
+from concurrent.futures import ProcessPoolExecutor
+from typing import Callable, Generic, TypeVar
+
+T = TypeVar("T")
+
+
+class Evaluator(Generic[T]):
+    """Maps a picklable function over points, in a process pool when ``workers > 1``."""
+
+    def __init__(self, workers: int = 1) -> None:
+        self.workers = max(1, int(workers))
+        self._pool: ProcessPoolExecutor | None = None
+
+    def __enter__(self) -> "Evaluator[T]":
+        if self.workers > 1:
+            self._pool = ProcessPoolExecutor(max_workers=self.workers)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(cancel_futures=True)
+
+    def map(self, fn: Callable[[float], T], points: list[float]) -> list[T]:
+        """``[fn(p) for p in points]``, in parallel where possible."""
+        if self._pool is None or len(points) == 1:
+            return [fn(p) for p in points]
+        return list(self._pool.map(fn, points))
+
+
+def bisection(evaluate: Callable[[list[float]], list[T | None]], lo: float, width: float, rel_tol: float,
+              best: T | None, workers: int = 1, report: Callable[[float, bool], None] = lambda a, ok: None) -> T | None:
+    """Largest feasible point of ``[lo, lo + width]`` by bisection, ``lo`` known feasible (its result ``best``).
+
+    Tries ``lo + width`` first, then halves the interval until its width is below ``rel_tol * lo``.
+    ``evaluate`` answers a list of points (``None`` = infeasible); ``workers`` points are asked at a time.
+    """
+    known: dict[float, T | None] = {}
+
+    def chain(start: float, left: float) -> list[float]:
+        pts, p = [start], start
+        while len(pts) < workers and (p - left) > rel_tol * max(left, 1e-12):
+            p = 0.5 * (left + p)
+            pts.append(p)
+        return pts
+
+    def ask(point: float, left: float) -> T | None:
+        if point not in known:
+            todo = [p for p in chain(point, left) if p not in known]
+            for p, res in zip(todo, evaluate(todo)):
+                known[p] = res
+                report(p, res is not None)
+        return known[point]
+
+    hi = lo + width
+    step = ask(hi, lo)
+    if step is not None:
+        return step
+    while (hi - lo) > rel_tol * max(lo, 1e-12):
+        mid = 0.5 * (lo + hi)
+        step = ask(mid, lo)
+        if step is not None:
+            lo, best = mid, step
+        else:
+            hi = mid
+    return best
