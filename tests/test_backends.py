@@ -241,7 +241,7 @@ def test_mock_fixed_point_and_availability() -> None:
     assert res.status is Status.OPTIMAL and np.array_equal(res.x, np.ones(data.n))
     with MockBackend.preset(fixed_x(np.ones(data.n))):
         assert "mock" in available_backends()
-        sol = prog.solve(solver="mock")
+        sol = prog.solve(solver="mock", facial_reduction=False)  # the preset point has the unreduced size
     assert MockBackend.responder is None
     assert sol.x is not None and not check_certificate(prog, sol.x).sound
 

@@ -54,15 +54,17 @@ MATRICES = st.one_of(
     st.lists(st.lists(st.lists(NUMBERS, max_size=2), max_size=2), max_size=2))
 ACTIVATION_SPECS = st.fixed_dictionaries(
     {"name": st.one_of(st.sampled_from(sorted(ACTIVATIONS)), TEXT, st.none(), st.lists(NUMBERS, max_size=2))},
-    optional={k: st.one_of(NUMBERS, TEXT, st.lists(NUMBERS, max_size=2)) for k in ("c_sp", "c_tanh", "slope", "lo", "hi", "x")})
+    optional={k: st.one_of(NUMBERS, TEXT, st.lists(NUMBERS, max_size=2))
+              for k in ("c_sp", "c_tanh", "slope", "lo", "hi", "x")})
 PATHS = st.one_of(TEXT, st.sampled_from(["README.md", "problems", "problems/msd.yaml", "pyproject.toml", ".", "",
                                            "x" * 300, "a\x00b", "../" * 40, "/dev/null", "/proc/self/status"]))
 CONTROLLER_FILES = st.builds(lambda key, path, extra: {key: path, **extra},
                              st.sampled_from(["file", "csv_dir", "state_dict"]), PATHS,
                              st.dictionaries(st.sampled_from(["activation", "architecture"]),
                                              st.one_of(TEXT, ACTIVATION_SPECS, st.lists(NUMBERS, max_size=3)), max_size=2))
-VALUES = st.one_of(st.none(), st.booleans(), NUMBERS, TEXT, MATRICES, ACTIVATION_SPECS, st.lists(ACTIVATION_SPECS, max_size=3),
-                   CONTROLLER_FILES, st.lists(TEXT, max_size=3), st.dictionaries(TEXT, st.one_of(NUMBERS, TEXT), max_size=3))
+VALUES = st.one_of(st.none(), st.booleans(), NUMBERS, TEXT, MATRICES, ACTIVATION_SPECS,
+                   st.lists(ACTIVATION_SPECS, max_size=3), CONTROLLER_FILES, st.lists(TEXT, max_size=3),
+                   st.dictionaries(TEXT, st.one_of(NUMBERS, TEXT), max_size=3))
 YAML_SNIPPETS = ["&a [*a]", "!!set {1, 2}", "2001-12-14", ".inf", "-.inf", ".nan", "~", "!!binary aGk=", "[" * 300,
                  "{a: " * 200, "!!python/name:os.system", "? [1, 2]\n: 3", "<<: {x: 1}", "\t", "'", "\"\\x\"", "0x1F",
                  "1e999", "1_000", "0o17", "- - - -", "yes", "*undefined"]
@@ -103,8 +105,9 @@ def mutated(draw) -> object:
             del holder[path[-1]]
             continue
         if op == "reshape" and isinstance(node, list) and node:
+            flat = [x for r in node for x in (r if isinstance(r, list) else [r])]
             new = draw(st.sampled_from([[r[:-1] if isinstance(r, list) else [r, r] for r in node], node[:-1],
-                                        node + node[:1], [node], [x for r in node for x in (r if isinstance(r, list) else [r])]]))
+                                        node + node[:1], [node], flat]))
         elif op == "wrap":
             new = draw(st.sampled_from([[node], {"value": node}, str(node)]))
         else:

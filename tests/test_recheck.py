@@ -7,9 +7,16 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
+from problem_library import x_with_grams
 
-from nnsos.check.recheck import recheck
+from nnsos.check.certificate import check_certificate
+from nnsos.check.recheck import check_identity, recheck
+from nnsos.check.serialize import certificate_to_dict
+from nnsos.poly.basis import monomials
+from nnsos.poly.polynomial import Polynomial
+from nnsos.sos.program import SOSProgram
 
 FAST = ("--samples", "2000", "--starts", "3")  # tampered files: rejection must not depend on the sample count
 
@@ -199,3 +206,50 @@ def test_sequential_region(tmp_path):
     rep = recheck(json.loads(grown.read_text()), samples=3000, starts=5)
     assert rep["verdict"] == "rejected"  # ... but a region beyond the true one (-2, 2) is falsified
     assert rep["simulation"]["violations"] > 0 and rep["falsification"]["violations"] > 0
+
+
+def _small_program(sigma_q=(0.5, 0.25), rem_q=(0.5, 0.75)) -> tuple[SOSProgram, np.ndarray]:
+    """Every constraint kind and leaf, at an exact point: z^2 + 2 - c - sigma(z) = nu^T Q nu, p = 1 + z, c >= 1/2."""
+    prog = SOSProgram(1, ["z"])
+    z = Polynomial.variable(1, 0)
+    c = prog.scalar("c", nonneg=True)
+    sigma, blk = prog.sos_poly(monomials(1, 1, 0), "sigma")
+    rem = prog.add_sos(sigma * -1.0 + (z * z + 2.0) - c, monomials(1, 1, 0), "identity")
+    p = prog.free_poly(monomials(1, 1, 0), "p")
+    prog.add_zero(p - (z + 1.0), "exact")
+    prog.add_nonneg(c - 0.5, "c_lb")
+    if hasattr(sigma, "functional"):  # scalar functional of a polynomial (the sequential method's region size)
+        prog.add_nonneg(3.0 - sigma.functional(sigma.exps, np.ones(sigma.exps.shape[0])), "size")
+    x = x_with_grams(prog, {blk.id: np.diag(sigma_q), rem.id: np.diag(rem_q)})
+    x[prog.variables[0].start] = 1.0
+    x[[v.start for v in prog.variables if v.name == "p"][0] + np.arange(2)] = 1.0
+    return prog, x
+
+
+def test_every_kind_agrees_with_the_run_check():
+    prog, x = _small_program()
+    data = json.loads(json.dumps(certificate_to_dict(prog, x)))
+    mine = [check_identity(con, data["nvars"], "small") for con in data["constraints"]]
+    theirs = check_certificate(prog, x)
+    assert [m["name"] for m in mine] == [c.name for c in prog.constraints]
+    assert all(m["sound"] for m in mine) and theirs.sound
+    assert {m["kind"] for m in mine} == {"sos", "zero", "nonneg"}
+    # break each kind in turn
+    for con, edit, why in [("exact", lambda n: n["terms"][0]["values"].__setitem__(0, 1.001), "rounding bound"),
+                           ("c_lb", lambda n: n["terms"][0]["values"].__setitem__(0, 0.25), "not proven"),
+                           ("identity", lambda n: n["terms"][2]["term"]["values"].__setitem__(0, -1.0),
+                            "must be non-negative")]:
+        bad = copy.deepcopy(data)
+        entry = next(c for c in bad["constraints"] if c["name"] == con)
+        edit(entry["expr"])
+        rep = check_identity(entry, bad["nvars"], "small")
+        assert not rep["sound"] and why in rep["reason"], (con, rep)
+
+
+@pytest.mark.parametrize("sigma_q,rem_q", [((0.5, 0.0), (0.5, 1.0)), ((0.5, 1.0), (0.5, 0.0))])
+def test_zero_gram_rows_are_not_a_defect(sigma_q, rem_q):
+    """A zero row of a multiplier or remainder Gram adds nothing: PSD-ness and the margin live on the rest."""
+    prog, x = _small_program(sigma_q, rem_q)
+    data = json.loads(json.dumps(certificate_to_dict(prog, x)))
+    reps = [check_identity(con, data["nvars"], "small") for con in data["constraints"]]
+    assert all(r["sound"] for r in reps), [r["reason"] for r in reps]

@@ -11,7 +11,7 @@ never shrink (checked on samples as well).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import partial
 from typing import Callable
 
@@ -20,7 +20,7 @@ import scipy.linalg as la
 
 from nnsos.analysis.line_search import Evaluator, bisection
 from nnsos.analysis.result import AnalysisResult
-from nnsos.analysis.sequential_sdp import SequentialSDP, build_sequential_sdp
+from nnsos.analysis.sequential_sdp import SequentialSDP, box_moments, build_sequential_sdp
 from nnsos.check.certificate import CertificateReport, check_certificate
 from nnsos.check.simulation import check_trajectories, sample_region
 from nnsos.models.semialgebraic import LoopSets
@@ -40,6 +40,7 @@ class SequentialOptions:
     sigma_q: str = "quadratic"
     eq_degree: int = 0
     workers: int = 2
+    grow: bool = True
     box: tuple[np.ndarray, np.ndarray] | None = None
     samples: int = 10_000
     steps: int = 30
@@ -108,6 +109,32 @@ class _Runner:
     def one(self, kind: str, kw: dict, alpha: float) -> Step | None:
         return self.many(kind, kw, [alpha])[0]
 
+    def grow(self, kw: dict, step: Step) -> Step:
+        """Re-solve B at its level choosing the ``sigma_q`` of least integral over the box (the set grows).
+
+        The minimiser sits on the boundary of the feasible set (singular Gram matrices prove nothing), so B is
+        solved again with the integral bounded 5 % of the gain above the minimum, an interior point.
+        """
+        box = (np.asarray(self.opts.box[0], dtype=float), np.asarray(self.opts.box[1], dtype=float))
+        lo, hi = box
+        n = self.sets.n
+        current = step.sigma_q()
+        j_now = float(box_moments(current.exps, lo, hi, n) @ current.coefs)
+        sdp = build_sequential_sdp(self.sets, step.alpha, self.opts.lyapunov_degree, sigma_q_kind=self.opts.sigma_q,
+                                   eq_degree=self.opts.eq_degree, grow=(box, None), **kw)
+        sol = sdp.program.solve(self.solver, **self.sopts)
+        self.trace.sdps += 1
+        if not sol.ok:
+            return step
+        j_min = sol.scalar(sdp.sigma_q.functional(sdp.sigma_q.exps, box_moments(sdp.sigma_q.exps, lo, hi, n)))
+        if not j_min < j_now:
+            return step
+        better, key = _attempt(self.sets, replace(self.opts, grow=False), "B", self.solver, self.sopts,
+                               {**kw, "grow": (box, j_min + 0.05 * (j_now - j_min))}, step.alpha)
+        self.trace.statuses["grow:" + key] = self.trace.statuses.get("grow:" + key, 0) + 1
+        self.trace.sdps += 1
+        return better or step
+
     def search(self, kind: str, kw: dict, lo: float, best: Step | None, label: str) -> Step | None:
         report = lambda a, ok: self.progress(f"{label}: alpha {a:.5g} {'feasible' if ok else 'infeasible'}")  # noqa: E731
         return bisection(partial(self.many, kind, kw), lo, self.opts.delta_alpha, self.opts.rel_tol, best,
@@ -162,6 +189,8 @@ def _iterate(run: _Runner, sq: Polynomial, opts: SequentialOptions, trace: Trace
         step_b = run.search("B", kw_b, step_a.alpha, None, f"iter {it} B")
         if step_b is None:  # B at exactly alpha^A is feasible in exact arithmetic (sigma_q = sigma_q^A)
             step_b = run.one("B", kw_b, step_a.alpha)
+        if step_b is not None and opts.grow and opts.box is not None:
+            step_b = run.grow(kw_b, step_b)
         new = step_b or step_a
         rec = {"iteration": it, "alpha_A": step_a.alpha, "alpha_B": step_b.alpha if step_b else None,
                "sigma_q_A": step_a.sigma_q(), "sigma_q_B": step_b.sigma_q() if step_b else None,

@@ -68,13 +68,15 @@ def _remainder(prog: SOSProgram, identity: AffinePoly, target: int, name: str) -
 
 def build_sequential_sdp(sets: LoopSets, alpha: float, lyapunov_degree: int, *, sigma_q: Polynomial | None = None,
                          fixed: tuple[Polynomial, Polynomial] | None = None, sigma_q_kind: str = "quadratic",
-                         previous: tuple[Polynomial, float] | None = None, eq_degree: int = 0) -> SequentialSDP:
+                         previous: tuple[Polynomial, float] | None = None, eq_degree: int = 0,
+                         grow: tuple[tuple[np.ndarray, np.ndarray], float | None] | None = None) -> SequentialSDP:
     """Problem A (``sigma_q`` given, ``fixed`` None) or problem B (``fixed = (m_V, m_Q)``, ``previous =
     (sigma_q^A, alpha^A)``) at level ``alpha``.
 
     ``eq_degree`` is the degree (in ``x``) of the multipliers of the equalities ``h``: 0 (constants, measured
     enough for quadratic ``sigma_q``) keeps the remainder basis at ``[x, dlambda, x^2]``; higher degrees add
-    ``x dlambda`` monomials to it.
+    ``x dlambda`` monomials to it. ``grow = (box, bound)`` (problem B only) makes B pick a ``sigma_q`` that
+    grows the set: minimise ``int_box sigma_q`` (``bound`` None) or require ``int_box sigma_q <= bound``.
     """
     nz, n = sets.nz, sets.n
     prog = SOSProgram(nz, list(sets.names))
@@ -116,4 +118,18 @@ def build_sequential_sdp(sets: LoopSets, alpha: float, lyapunov_degree: int, *, 
         # the multiplier of alpha^A - sigma_q^A must vanish at 0 (the identity is 0 there): x^T C x
         contain = sq_a - sq - sos_times(prog, alpha_a - sq_a, sq_a.degree + 2, state, name="c_B")
         _remainder(prog, contain, identity_degree(contain), "containment")
+    if grow is not None and sigma_q is None:
+        (lo, hi), bound = grow
+        integral = sq.functional(sq.exps, box_moments(sq.exps, lo, hi, n))
+        if bound is None:
+            prog.minimize(integral)
+        else:
+            prog.add_nonneg(bound - integral, "grow")
     return SequentialSDP(prog, v, sq, m_v, m_q)
+
+
+def box_moments(exps: np.ndarray, lo: np.ndarray, hi: np.ndarray, n: int) -> np.ndarray:
+    """``int_box x^e dx`` for each row ``e`` (only the first ``n`` exponents, the state, may be non-zero)."""
+    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    e = np.asarray(exps[:, :n], dtype=float)
+    return np.prod((hi ** (e + 1) - lo ** (e + 1)) / (e + 1), axis=1)

@@ -80,6 +80,17 @@ def _eig_err(q: np.ndarray) -> float:
     return 2.0 * q.shape[0] * EPS * float(np.linalg.norm(q))
 
 
+def _live(q: np.ndarray) -> np.ndarray:
+    """Indices of the rows of ``q`` that are not identically zero (a zero row and column add nothing to
+    ``nu^T Q nu``, so PSD-ness and margins are decided on the remaining principal sub-matrix)."""
+    return np.flatnonzero(np.any(q != 0, axis=1))
+
+
+def _min_eig(q: np.ndarray) -> float:
+    live = _live(q)
+    return float(np.linalg.eigvalsh(q[np.ix_(live, live)])[0]) if live.size else 0.0
+
+
 def _lifted_values(program: SOSProgram, x: np.ndarray) -> tuple[np.ndarray, dict[int, np.ndarray], dict[str, float], float | None]:
     """Decision values with multiplier blocks made provably PSD and non-negative scalars clipped."""
     x = x.copy()
@@ -95,12 +106,14 @@ def _lifted_values(program: SOSProgram, x: np.ndarray) -> tuple[np.ndarray, dict
     for blk in program.blocks:
         q = smat(x[blk.offset: blk.offset + blk.nsvec], blk.size)
         if not blk.remainder:
-            lam = float(np.linalg.eigvalsh(q)[0])
+            live = _live(q)
+            lam = _min_eig(q)
             mult_min = lam if mult_min is None else min(mult_min, lam)
             delta = _eig_err(q)
-            if lam < delta:
+            if live.size and lam < delta:
                 t = delta - lam
-                q = q + t * np.eye(blk.size)
+                q = q.copy()
+                q[live, live] += t
                 lifts[blk.name] = lifts.get(blk.name, 0.0) + t
         grams[blk.id] = q
     return x, grams, lifts, mult_min
@@ -174,7 +187,9 @@ def _gram_poly(basis: np.ndarray, q: np.ndarray) -> Polynomial:
 
 def _check_sos(name: str, basis: np.ndarray, q: np.ndarray, resid: Polynomial, total: Polynomial,
                counts: Polynomial) -> IdentityCheck:
-    """Confinement and PSD-margin test for one SOS identity."""
+    """Confinement and PSD-margin test for one SOS identity (on the monomials whose Gram rows are live)."""
+    live = _live(q)
+    basis, q = basis[live], q[np.ix_(live, live)]
     bound_all = _bound(total, counts, total.exps)
     support = gram_support(basis)
     # every monomial that received any contribution may carry rounding error
@@ -183,7 +198,7 @@ def _check_sos(name: str, basis: np.ndarray, q: np.ndarray, resid: Polynomial, t
     extra = ~contains_rows(total.exps, resid.exps)  # residual terms without contributions (cannot happen)
     outside = np.abs(r_at_total[~inside_total]) - bound_all[~inside_total]
     out_max = float(np.abs(r_at_total[~inside_total]).max(initial=0.0))
-    lam = float(np.linalg.eigvalsh(q)[0])
+    lam = float(np.linalg.eigvalsh(q)[0]) if q.size else 0.0
     rmax = resid.max_abs_coef()
     if np.any(outside > 0) or np.any(extra):
         return IdentityCheck(name, "sos", False, rmax, float(bound_all.max(initial=0.0)), out_max, lam, None,

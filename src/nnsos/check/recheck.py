@@ -8,9 +8,10 @@ the rounding-error bound ``gamma_{K + 64} * |contributions|``. The soundness rul
 :mod:`nnsos.check.certificate`, re-implemented:
 
 1. every Gram matrix inside an identity (``V``'s and the multipliers') must be symmetric and *proven* PSD,
-   ``lambda_min(Q) - eig_err(Q) >= 0`` with ``eig_err(Q) = 2 s eps ||Q||_F``. Unlike the run's check, no
-   lifting ``Q + t I`` is attempted: a multiplier that is not proven PSD makes its identity unsound.
-   Decision values marked non-negative must be ``>= 0`` (no clipping either);
+   ``lambda_min(Q) - eig_err(Q) >= 0`` with ``eig_err(Q) = 2 s eps ||Q||_F`` (here and for remainders,
+   ``lambda_min`` of the rows that are not identically zero: zero rows add nothing to ``nu^T Q nu``).
+   Unlike the run's check, no lifting ``Q + t I`` is attempted: a multiplier that is not proven PSD makes
+   its identity unsound. Decision values marked non-negative must be ``>= 0`` (no clipping either);
 2. SOS identity ``p = nu^T Q nu``: the residual on monomials outside the remainder's Gram support must be
    within the rounding bound; inside, ``r = nu^T R nu`` (each coefficient plus its bound placed on one pair,
    diagonal preferred) and the identity is sound iff ``lambda_min(Q) - eig_err(Q) > ||R||_F``;
@@ -88,6 +89,13 @@ def _eig_err(q: np.ndarray) -> float:
     return 2.0 * q.shape[0] * EPS * float(np.linalg.norm(q))
 
 
+def _live_min_eig(q: np.ndarray) -> tuple[np.ndarray, float]:
+    """Rows of ``q`` that are not identically zero, and the smallest eigenvalue of that principal sub-matrix
+    (zero rows and columns add nothing to ``nu^T Q nu``; ``Q`` is PSD iff the rest is)."""
+    live = np.flatnonzero(np.any(q != 0, axis=1))
+    return live, float(np.linalg.eigvalsh(q[np.ix_(live, live)])[0]) if live.size else 0.0
+
+
 def _ones(p: Polynomial) -> Polynomial:
     """Every coefficient replaced by 1 (for counting contributions)."""
     return Polynomial(p.exps, np.ones(p.nterms), check=False)
@@ -142,6 +150,12 @@ class _Evaluator:
             subs = [_poly(s, f"{self.where}.compose") for s in node["subs"]]
             v, m, k = self.run(node["term"])
             return v.compose(subs), m.compose([s.abs_coefs() for s in subs]), k.compose([_ones(s) for s in subs])
+        if op == "functional":  # sum_k w_k * (coefficient of z^{e_k} in term), a constant
+            v, m, k = self.run(node["term"])
+            exps = _exps(node["exponents"], v.nvars, f"{self.where}.functional")
+            w = _floats(node["weights"], f"{self.where}.functional")
+            vals = [float(np.dot(ww, [p.coefficient(e) for e in exps])) for p, ww in ((v, w), (m, np.abs(w)), (k, w != 0))]
+            return tuple(Polynomial.constant(self.nvars, c) for c in vals)
         raise InputError(f"result.json: {self.where}: unknown expression node {op!r}")
 
 
@@ -181,9 +195,9 @@ def check_identity(con: dict, nvars: int, label: str) -> dict:
         value, mag, count = ev.run(con["expr"])
         problems = list(f"decision value {v} must be non-negative" for v in ev.negative_values)
         for block, _, q in ev.grams:
-            lam = float(np.linalg.eigvalsh(q)[0])
+            live, lam = _live_min_eig(q)
             out["multiplier_min_eig"] = lam if out["multiplier_min_eig"] is None else min(out["multiplier_min_eig"], lam)
-            if lam - _eig_err(q) < 0:
+            if live.size and lam - _eig_err(q) < 0:
                 problems.append(f"Gram matrix {block} is not proven PSD (min eigenvalue {lam:.3g}; no lifting is tried)")
         if con["kind"] == "sos":
             basis, q = _gram(con["remainder"], nvars, f"{where}.remainder")
@@ -196,21 +210,23 @@ def check_identity(con: dict, nvars: int, label: str) -> dict:
         if any(e not in bound for e in resid):
             problems.append("residual on a monomial without contributions")
         elif con["kind"] == "sos":
-            support = {tuple(int(k) for k in bi + bj) for bi in basis for bj in basis}
+            live, lam = _live_min_eig(q)  # the margin lives on the rows of the remainder that are not zero
+            support = {tuple(int(k) for k in bi + bj) for bi in basis[live] for bj in basis[live]}
             outside = max((abs(resid.get(e, 0.0)) - b for e, b in bound.items() if e not in support), default=-1.0)
-            lam = float(np.linalg.eigvalsh(q)[0])
-            need = _residual_norm(basis, {e: abs(resid.get(e, 0.0)) + b for e, b in bound.items() if e in support})
+            need = _residual_norm(basis[live], {e: abs(resid.get(e, 0.0)) + b for e, b in bound.items() if e in support})
             out.update(gram_min_eig=lam, margin_needed=need + _eig_err(q))
             if outside > 0:
                 problems.append("residual outside the Gram support of the remainder exceeds the rounding bound")
             elif not lam - _eig_err(q) > need:
-                problems.append(f"remainder min eigenvalue {lam:.3g} does not cover the residual bound {need + _eig_err(q):.3g}")
+                problems.append(f"remainder min eigenvalue {lam:.3g} does not cover the residual bound "
+                                f"{need + _eig_err(q):.3g}")
         elif con["kind"] == "zero":
             if any(abs(c) > bound[e] for e, c in resid.items()):
                 problems.append("identity residual exceeds the rounding bound")
         elif con["kind"] == "nonneg":
             zero = (0,) * nvars
-            if any(e != zero and abs(c) > bound[e] for e, c in resid.items()) or resid.get(zero, 0.0) < bound.get(zero, 0.0):
+            off = any(e != zero and abs(c) > bound[e] for e, c in resid.items())
+            if off or resid.get(zero, 0.0) < bound.get(zero, 0.0):
                 problems.append(f"scalar inequality not proven (value {resid.get(zero, 0.0):.3g})")
         else:
             raise InputError(f"result.json: {where}: unknown constraint kind {con['kind']!r}")

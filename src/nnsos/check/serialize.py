@@ -16,7 +16,11 @@ construction tree (:class:`~nnsos.poly.affine.Expr`) becomes nested dictionaries
 ``scale``      ``{"factor": f, "term": T}``: ``f * T``
 ``mul``        ``{"poly": P, "term": T}``: ``T * P``
 ``compose``    ``{"subs": [P_0, ...], "term": T}``: ``T(P_0, P_1, ...)``
+``functional`` ``{"exponents", "weights", "term": T}``: the constant ``sum_k weights[k] * [z^exponents[k]] T``
 =============  ================================================================================================
+
+A node type this module does not know is written as ``{"op": "unsupported", "type": name}`` (the run is
+never failed over its export; ``nnsos check`` refuses such a certificate as bad input).
 
 A polynomial ``P`` is ``{"nvars", "exponents", "coefficients"}``. A constraint is ``{"name", "kind", "expr"}``
 with ``kind`` ``"sos"`` (``expr = nu^T Q nu`` for the remainder ``{"basis", "Q"}`` stored under
@@ -91,7 +95,11 @@ class _Serializer:
             return {"op": "mul", "poly": poly_to_dict(expr.poly), "term": self.node(expr.term)}
         if isinstance(expr, ComposeExpr):
             return {"op": "compose", "subs": [poly_to_dict(s) for s in expr.subs], "term": self.node(expr.term)}
-        raise TypeError(f"cannot serialise expression node of type {type(expr).__name__}")
+        if type(expr).__name__ == "FunctionalExpr":  # scalar: sum_k weights[k] * coefficient of z^exps[k] in term
+            return {"op": "functional", "exponents": np.asarray(expr.exps).tolist(),
+                    "weights": np.asarray(expr.weights, dtype=float).tolist(), "term": self.node(expr.term)}
+        # never fail the run over the certificate's export: ``nnsos check`` refuses this node instead
+        return {"op": "unsupported", "type": type(expr).__name__}
 
 
 def _flatten_sum(expr: SumExpr) -> list[Expr]:

@@ -88,7 +88,8 @@ def parse_polynomial(text: Any, names: list[str], where: str) -> Polynomial:
         raise InputError(f"{where}: unknown variable(s) {', '.join(unknown)} in {text!r}; known: {', '.join(names)}")
     symbols = {n: sympy.Symbol(n) for n in names}
     try:
-        _expansion_guard(sympy.parse_expr(text.replace("^", "**"), local_dict=symbols, evaluate=False), text, names, where)
+        unevaluated = sympy.parse_expr(text.replace("^", "**"), local_dict=symbols, evaluate=False)
+        _expansion_guard(unevaluated, text, names, where)
         expr = sympy.parse_expr(text.replace("^", "**"), local_dict=symbols, evaluate=True)
         poly = sympy.Poly(sympy.expand(expr), *symbols.values())
         terms = poly.terms()
@@ -125,7 +126,8 @@ def _expansion_guard(expr: Any, text: str, names: list[str], where: str) -> None
                 raise InputError(f"{where}: cannot parse {text!r} as a polynomial in {', '.join(names)} (negative power)")
             deg, terms = d * abs(k), math.comb(abs(k) + t - 1, abs(k)) if d else 1
         elif e.is_Pow:
-            raise InputError(f"{where}: powers must be integer literals of at most {MAX_DEGREE}, got {str(e.exp)!r} in {text!r}")
+            raise InputError(f"{where}: powers must be integer literals of at most {MAX_DEGREE}, "
+                             f"got {str(e.exp)!r} in {text!r}")
         else:
             raise InputError(f"{where}: cannot parse {text!r} as a polynomial in {', '.join(names)} ({type(e).__name__})")
         if deg > MAX_DEGREE or terms > MAX_TERMS:

@@ -135,6 +135,20 @@ class ComposeExpr(Expr):
         return self.term.evaluate(x, gram, mode).compose([_poly(s, mode) for s in self.subs])
 
 
+@dataclass(frozen=True)
+class FunctionalExpr(Expr):
+    """``sum_k weights[k] * coefficient of z^{exps[k]} in term`` as a constant polynomial (e.g. an integral)."""
+
+    term: Expr
+    exps: np.ndarray
+    weights: np.ndarray
+
+    def evaluate(self, x, gram, mode="value"):
+        p = self.term.evaluate(x, gram, mode)
+        coefs = np.array([p.coefficient(e) for e in self.exps])
+        return Polynomial.constant(p.nvars, float(_num(self.weights, mode) @ coefs))
+
+
 # ---------------------------------------------------------------------------------------------- affine poly
 def _combine(exps: np.ndarray, a: sp.csr_matrix, b: np.ndarray) -> tuple[np.ndarray, sp.csr_matrix, np.ndarray]:
     """Sum rows with equal exponents, drop structural zeros, sort grlex (vectorised, no per-row loop)."""
@@ -269,6 +283,19 @@ class AffinePoly:
         mat = sp.csr_matrix((coefs, (inverse.ravel(), rows)), shape=(uniq.shape[0], self.exps.shape[0]))
         e, a, b = _combine(uniq, (mat @ self.A).tocsr(), mat @ self.b)
         return AffinePoly(e, a, b, ComposeExpr(self.expr, tuple(subs)))
+
+    def functional(self, exps: np.ndarray, weights: np.ndarray) -> "AffinePoly":
+        """The scalar ``sum_k weights[k] * [coefficient of z^{exps[k]}]`` (monomials absent here count 0)."""
+        w_row = np.zeros(self.exps.shape[0])
+        index = {row.tobytes(): i for i, row in enumerate(self.exps)}
+        for e, w in zip(np.asarray(exps, dtype=np.int64), weights):
+            i = index.get(e.tobytes())
+            if i is not None:
+                w_row[i] += w
+        a = sp.csr_matrix(w_row[None, :] @ self.A)
+        const = np.zeros((1, self.nvars), dtype=np.int64)
+        return AffinePoly(const, a, np.array([float(w_row @ self.b)]),
+                          FunctionalExpr(self.expr, np.asarray(exps, dtype=np.int64), np.asarray(weights, dtype=float)))
 
     # ----------------------------------------------------------------- evaluation
     def value(self, x: np.ndarray) -> Polynomial:

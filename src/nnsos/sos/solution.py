@@ -15,6 +15,7 @@ from nnsos.poly.affine import AffinePoly
 from nnsos.poly.polynomial import Polynomial
 from nnsos.solvers.base import SolverOptions, SolverResult, Status, get_backend
 from nnsos.sos.conic import PresolveInfeasible, presolve
+from nnsos.sos.facial import facial_reduce
 from nnsos.sos.program import GramBlock, SOSProgram, smat
 from nnsos.sos.refine import refine_free
 
@@ -62,9 +63,13 @@ class SOSSolution:
 def solve_program(program: SOSProgram, solver: str = "clarabel", **options) -> SOSSolution:
     """Assemble, presolve, solve and invert. Solver failures become statuses, never exceptions."""
     backend = get_backend(solver)
+    facial = options.pop("facial_reduction", True)
     opts = options.pop("solver_options", None) or SolverOptions(**options)
     t0 = time.perf_counter()
     data, cmap = program.to_conic()
+    fmap = None
+    if facial:
+        data, fmap = facial_reduce(data)
     t1 = time.perf_counter()
     try:
         reduced, pmap = presolve(data, remove_dependent=backend.NEEDS_INDEPENDENT_ROWS)
@@ -74,11 +79,16 @@ def solve_program(program: SOSProgram, solver: str = "clarabel", **options) -> S
     t2 = time.perf_counter()
     res = backend.solve(reduced, opts)
     t3 = time.perf_counter()
-    x = cmap.to_program(pmap.to_full(res.x)) if res.x is not None and res.status.has_solution else None
+    x = None
+    if res.x is not None and res.status.has_solution:
+        xc = pmap.to_full(res.x)
+        x = cmap.to_program(fmap.to_full(xc) if fmap is not None else xc)
     refine_info = {}
     if x is not None:
         x, refine_info = refine_free(program, x)
     timing = {"assemble_s": t1 - t0, "presolve_s": t2 - t1, "solve_s": t3 - t2}
     info = {"dropped_rows": pmap.dropped_rows, "pinned_free": pmap.pinned_free,
-            "dependent_check_skipped": pmap.dependent_check_skipped, "refinement": refine_info, **reduced.summary()}
+            "dependent_check_skipped": pmap.dependent_check_skipped, "refinement": refine_info,
+            "facial_reduction": {"rounds": fmap.rounds, "removed_monomials": fmap.removed_monomials,
+                                 "removed_scalars": fmap.removed_scalars} if fmap else None, **reduced.summary()}
     return SOSSolution(program, res.status, x, res, timing, info)
