@@ -23,7 +23,8 @@ from nnsos.problem import METHODS, Problem
 
 TOP_KEYS = {"name", "description", "states", "inputs", "plant", "controller", "analysis"}
 PLANT_KEYS = {"type", "dynamics", "input_saturation", "saturation_form", "ts", "A", "B", "nonlinearities"}
-CONTROLLER_KEYS = {"layers", "file", "csv_dir", "state_dict", "architecture", "activation"}
+CONTROLLER_KEYS = {"layers", "file", "csv_dir", "state_dict", "architecture", "activation", "type", "matrices",
+                   "activations"}
 ANALYSIS_KEYS = {"method", "lyapunov_degree", "products", "samples", "steps", "region", "box", "multiplier_degree",
                  "sublevel", "bisection_steps", "seed", "sequential"}
 SEQUENTIAL_KEYS = {"alpha0": float, "delta_alpha": float, "rel_tol": float, "max_iter": int, "lyapunov_degree": int,
@@ -243,6 +244,10 @@ def problem_from_dict(data: Any, base: Path = Path(".")) -> Problem:
     plant = _check_keys(_require(data, "plant", "problem"), PLANT_KEYS, "plant")
     ptype = plant.get("type", "explicit")
     ctrl_spec = _require(data, "controller", "problem")
+    if isinstance(ctrl_spec, dict) and ctrl_spec.get("type") == "ren":
+        if ptype != "explicit":
+            raise InputError("controller.type: a REN controller needs plant.type 'explicit'")
+        return _ren_problem(data, name, states, plant, ctrl_spec)
     ctrl = _controller(ctrl_spec, n, base)
     if ptype == "explicit":
         inputs = _names(data.get("inputs", ["u"]), "inputs")
@@ -277,6 +282,30 @@ def problem_from_dict(data: Any, base: Path = Path(".")) -> Problem:
     else:
         raise InputError(f"plant.type: expected 'explicit' or 'backward_euler', got {ptype!r}")
     return _with_analysis(name, data.get("description", ""), loop, data.get("analysis", {}) or {}, states)
+
+
+def _ren_problem(data: dict, name: str, states: list[str], plant: dict, spec: dict) -> Problem:
+    """A REN (or implicit network) controller in the paper's matrix form (eq:RENdescription)."""
+    from nnsos.models.networks import ImplicitNetwork
+
+    _check_keys(spec, {"type", "matrices", "activations"}, "controller")
+    mats_spec = _require(spec, "matrices", "controller")
+    allowed = {"A", "B1", "B2", "C1", "D11", "D12", "C2", "D21", "D22", "b_x", "b_v", "b_u"}
+    _check_keys(mats_spec, allowed, "controller.matrices")
+    mats = {k: _matrix(v, f"controller.matrices.{k}") for k, v in mats_spec.items()}
+    d11 = np.atleast_2d(_require(mats, "D11", "controller.matrices"))
+    acts = _activation_list(_require(spec, "activations", "controller"), d11.shape[0], "controller.activations")
+    net = ImplicitNetwork(acts, **mats)  # validates shapes and well-posedness (WellPosednessError)
+    inputs = _names(data.get("inputs", ["u"]), "inputs")
+    if net.D21.shape[0] != len(inputs):
+        raise InputError(f"controller.matrices.D21: {net.D21.shape[0]} outputs, expected {len(inputs)} (inputs {inputs})")
+    dyn = _require(plant, "dynamics", "plant")
+    if not isinstance(dyn, list) or len(dyn) != len(states):
+        raise InputError(f"plant.dynamics: expected a list of {len(states)} expressions (one per state), got {dyn!r:.80}")
+    f = [parse_polynomial(e, states + inputs, f"plant.dynamics[{i}]") for i, e in enumerate(dyn)]
+    full = {k: getattr(net, k) for k in ("A", "B1", "B2", "C1", "D11", "D12", "C2", "D21", "D22", "b_x", "b_v", "b_u")}
+    loop = ren_loop(f, full, list(acts), states, name)
+    return _with_analysis(name, data.get("description", ""), loop, data.get("analysis", {}) or {}, loop.state_names)
 
 
 def _with_analysis(name: str, description: str, loop, spec: Any, states: list[str]) -> Problem:

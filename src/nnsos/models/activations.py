@@ -105,7 +105,7 @@ class LeakyReLU(Activation):
     name: ClassVar[str] = "leaky_relu"
 
     def __post_init__(self) -> None:
-        if not 0.0 <= self.slope < 1.0:
+        if not (np.isfinite(self.slope) and 0.0 <= self.slope < 1.0):
             raise InputError(f"leaky_relu.slope: expected a value in [0, 1), got {self.slope}")
 
     def forward(self, v):
@@ -134,7 +134,7 @@ class Saturation(Activation):
     name: ClassVar[str] = "saturation"
 
     def __post_init__(self) -> None:
-        if not self.lo < self.hi:
+        if not (np.isfinite(self.lo) and np.isfinite(self.hi) and self.lo < self.hi):
             raise InputError(f"saturation: expected lo < hi, got lo={self.lo}, hi={self.hi}")
 
     def forward(self, v):
@@ -162,7 +162,7 @@ class SoftplusApprox(Activation):
     name: ClassVar[str] = "softplus_approx"
 
     def __post_init__(self) -> None:
-        if not self.c_sp > 0:
+        if not (np.isfinite(self.c_sp) and self.c_sp > 0):
             raise InputError(f"softplus_approx.c_sp: expected a positive value, got {self.c_sp}")
 
     def forward(self, v):
@@ -193,7 +193,7 @@ class TanhApprox(Activation):
     name: ClassVar[str] = "tanh_approx"
 
     def __post_init__(self) -> None:
-        if not self.c_tanh > 0:
+        if not (np.isfinite(self.c_tanh) and self.c_tanh > 0):
             raise InputError(f"tanh_approx.c_tanh: expected a positive value, got {self.c_tanh}")
 
     def forward(self, v):

@@ -78,6 +78,9 @@ def solve_program(program: SOSProgram, solver: str = "clarabel", **options) -> S
         return SOSSolution(program, res.status, None, res, {"assemble_s": t1 - t0, "presolve_s": 0.0, "solve_s": 0.0})
     t2 = time.perf_counter()
     res = backend.solve(reduced, opts)
+    if res.x is not None and not np.all(np.isfinite(res.x)):
+        res = SolverResult(Status.NUMERICAL_ERROR, None, res.solver, res.raw_status, res.solve_seconds,
+                           res.iterations, None, "solver returned non-finite values")
     t3 = time.perf_counter()
     x = None
     if res.x is not None and res.status.has_solution:
