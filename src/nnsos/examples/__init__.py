@@ -12,16 +12,14 @@ from nnsos.problem import Problem
 def _msd() -> Problem:
     from nnsos.examples import msd
 
-    return Problem("msd", msd.build(), "global", box=(np.array([-6.0, -6.0]), np.array([6.0, 6.0])),
-                   description="paper: implicit mass-spring-damper, global stability with a quartic V")
+    return Problem("msd", msd.build(), "global", box=(np.array([-6.0, -6.0]), np.array([6.0, 6.0])))
 
 
 def _counterexample() -> Problem:
     from nnsos.examples import counterexample
 
     return Problem("counterexample", counterexample.build(), "local", region=counterexample.region(),
-                   box=(np.array([-1.0]), np.array([1.0])), settings={"local": {"multiplier_degree": 6}},
-                   description="paper Example 1: x+ = 2x over Q = {x^2 <= 1/4}; must never be certified")
+                   box=(np.array([-1.0]), np.array([1.0])), settings={"local": {"multiplier_degree": 6}})
 
 
 def _sat1d() -> Problem:
@@ -30,8 +28,7 @@ def _sat1d() -> Problem:
 
     (x,) = Polynomial.variables(1)
     return Problem("sat1d", saturated.sat1d(), "sequential", region=[2.25 - x * x],
-                   box=(np.array([-3.0]), np.array([3.0])), settings={"local": {"lyapunov_degree": 4}},
-                   description="x+ = 1.5x - sat(x): locally, not globally stable; region of attraction (-2, 2)")
+                   box=(np.array([-3.0]), np.array([3.0])), settings={"local": {"lyapunov_degree": 4}})
 
 
 def _sat_lqr() -> Problem:
@@ -40,8 +37,7 @@ def _sat_lqr() -> Problem:
 
     x1, x2 = Polynomial.variables(2)
     return Problem("sat_lqr", saturated.sat_lqr(), "sequential", region=[1.0 - x1 * x1 / 4.0 - x2 * x2],
-                   box=(np.array([-4.0, -2.0]), np.array([4.0, 2.0])), settings={"local": {"lyapunov_degree": 2, "multiplier_degree": 4}},
-                   description="paper's saturated unstable plant with its LQR gain: local stability only")
+                   box=(np.array([-4.0, -2.0]), np.array([4.0, 2.0])), settings={"local": {"lyapunov_degree": 2, "multiplier_degree": 4}})
 
 
 def mpc_problem(epochs: int = 2000, samples_grid: int = 250, sequential: dict | None = None,
@@ -78,7 +74,6 @@ def mpc_problem(epochs: int = 2000, samples_grid: int = 250, sequential: dict | 
     seq = {"sigma_q": "quartic_sparse", **(sequential or {})}
     return Problem("mpc", loop, "sequential", region=[q], box=box,
                    settings={"sequential": seq, "local": {"lyapunov_degree": 2, "multiplier_degree": 4}},
-                   description="paper: ReLU network imitating a tube MPC; Algorithm 1 vs the two-step method",
                    compare=("local",), postprocess=post,
                    curves=[(np.asarray(meta["feasible_polygon"]), "MPC feasible set")])
 
@@ -96,7 +91,9 @@ def get_example(name: str) -> Problem:
     """Build a built-in example by name."""
     if name not in EXAMPLES:
         raise InputError(f"unknown example {name!r}; available: {', '.join(sorted(EXAMPLES))}")
-    problem = EXAMPLES[name][1]()
+    text, build = EXAMPLES[name]
+    problem = build()
+    problem.description = text
     problem.source = {"example": name}
     return problem
 

@@ -98,8 +98,9 @@ class NeuralLoop:
     def neurons(self, x: np.ndarray, tol: float = 1e-12, max_iter: int = 100) -> np.ndarray:
         """Neuron outputs ``w`` for a batch of states ``x`` of shape ``(N, n)``.
 
-        Explicit loops are evaluated in order; implicit ones by a damped Newton iteration on
-        ``w - phi(C x + D w + b) = 0`` started from the fixed-point iterate, batched over states.
+        Explicit loops are evaluated in order; implicit ones by Newton's method on ``w - phi(C x + D w + b) = 0``
+        batched over states (fast for the smooth activations), falling back to the provably convergent
+        operator splitting of :class:`~nnsos.models.networks.ImplicitNetwork` when Newton does not converge.
         """
         x = np.atleast_2d(np.asarray(x, dtype=float))
         n_pts = x.shape[0]
@@ -118,7 +119,10 @@ class NeuralLoop:
             jac = eye[None] - self._dphi(v)[:, :, None] * self.D[None]
             step = np.linalg.solve(jac, r[:, :, None])[:, :, 0]
             w = w - step
-        raise WellPosednessError(f"implicit network forward solve did not converge (residual {np.abs(r).max():.3g})")
+        from nnsos.models.networks import ImplicitNetwork
+
+        net = ImplicitNetwork(self.activations, D11=self.D, D12=self.C, D21=np.zeros((1, self.n_w)), b_v=self.b)
+        return net.solve(np.zeros((n_pts, 0)), x)
 
     def F_values(self, x: np.ndarray, w: np.ndarray) -> np.ndarray:
         """``F(x, w)`` for batches."""
