@@ -218,7 +218,9 @@ def cubic_relu() -> tuple[Problem, str]:
     """x+ = x + x^3 + u, u = -0.5 (relu(x) - relu(-x)): x+ = x (0.5 + x^2), RoA exactly |x| < 1/sqrt(2)."""
     x, u = Polynomial.variables(2)
     loop = feedforward_loop([x + x ** 3 + u], _odd_relu_gain([1.0], -0.5), ["x"], name="cubic_relu")
-    return _problem("cubic_relu", loop, 0.5, _box(1.5)), "LAS"
+    # quadratic V: with the default quartic V the identities have degree 12 in (x, w1, w2) and take minutes
+    return _problem("cubic_relu", loop, 0.5, _box(1.5), local={"lyapunov_degree": 2},
+                    glob={"lyapunov_degree": 2}), "LAS"
 
 
 def sat_lqr() -> tuple[Problem, str]:

@@ -20,7 +20,7 @@ import scipy.linalg as la
 
 from nnsos.analysis.line_search import Evaluator, bisection
 from nnsos.analysis.result import AnalysisResult
-from nnsos.analysis.sequential_sdp import SequentialSDP, box_moments, build_sequential_sdp
+from nnsos.analysis.sequential_sdp import FAMILIES, SequentialSDP, box_moments, build_sequential_sdp
 from nnsos.check.certificate import CertificateReport, check_certificate
 from nnsos.check.simulation import check_trajectories, sample_region
 from nnsos.models.semialgebraic import LoopSets
@@ -41,6 +41,7 @@ class SequentialOptions:
     eq_degree: int = 0
     workers: int = 2
     grow: bool = True
+    families: tuple[str, ...] = FAMILIES
     box: tuple[np.ndarray, np.ndarray] | None = None
     samples: int = 10_000
     steps: int = 30
@@ -82,7 +83,7 @@ def _attempt(sets: LoopSets, opts: SequentialOptions, kind: str, solver: str, so
              alpha: float) -> tuple[Step | None, str]:
     """Build and solve one SDP; a :class:`Step` only if the certificate check proves it (runs in workers)."""
     sdp = build_sequential_sdp(sets, alpha, opts.lyapunov_degree, sigma_q_kind=opts.sigma_q, eq_degree=opts.eq_degree,
-                               **kw)
+                               families=frozenset(opts.families), **kw)
     sol = sdp.program.solve(solver, **sopts)
     key = sol.status.value
     rep = check_certificate(sdp.program, sol.x) if sol.ok else None
@@ -121,7 +122,8 @@ class _Runner:
         current = step.sigma_q()
         j_now = float(box_moments(current.exps, lo, hi, n) @ current.coefs)
         sdp = build_sequential_sdp(self.sets, step.alpha, self.opts.lyapunov_degree, sigma_q_kind=self.opts.sigma_q,
-                                   eq_degree=self.opts.eq_degree, grow=(box, None), **kw)
+                                   eq_degree=self.opts.eq_degree, grow=(box, None), families=frozenset(self.opts.families),
+                                   **kw)
         sol = sdp.program.solve(self.solver, **self.sopts)
         self.trace.sdps += 1
         if not sol.ok:

@@ -35,6 +35,11 @@ from nnsos.poly.polynomial import Polynomial
 from nnsos.sos.program import SOSProgram
 
 
+FAMILIES = ("g_times_q", "xSx_times_q", "sos_times_g")
+"""Selectable multiplier families of the decrease identity: ``tau_i g_i q`` for ``i`` in ``I_0``, ``x^T S x q``
+and ``sigma_i(x) g_i`` (measured on the MPC example: without the first the certified area roughly halves)."""
+
+
 @dataclass
 class SequentialSDP:
     """A built problem A or B with handles to the pieces Algorithm 1 passes on."""
@@ -69,13 +74,15 @@ def _remainder(prog: SOSProgram, identity: AffinePoly, target: int, name: str) -
 def build_sequential_sdp(sets: LoopSets, alpha: float, lyapunov_degree: int, *, sigma_q: Polynomial | None = None,
                          fixed: tuple[Polynomial, Polynomial] | None = None, sigma_q_kind: str = "quadratic",
                          previous: tuple[Polynomial, float] | None = None, eq_degree: int = 0,
-                         grow: tuple[tuple[np.ndarray, np.ndarray], float | None] | None = None) -> SequentialSDP:
+                         grow: tuple[tuple[np.ndarray, np.ndarray], float | None] | None = None,
+                         families: frozenset[str] = frozenset(FAMILIES)) -> SequentialSDP:
     """Problem A (``sigma_q`` given, ``fixed`` None) or problem B (``fixed = (m_V, m_Q)``, ``previous =
     (sigma_q^A, alpha^A)``) at level ``alpha``.
 
     ``eq_degree`` is the degree (in ``x``) of the multipliers of the equalities ``h``: 0 (constants, measured
     enough for quadratic ``sigma_q``) keeps the remainder basis at ``[x, dlambda, x^2]``; higher degrees add
-    ``x dlambda`` monomials to it. ``grow = (box, bound)`` (problem B only) makes B pick a ``sigma_q`` that
+    ``x dlambda`` monomials to it. ``families`` selects the multiplier families of :data:`FAMILIES`.
+    ``grow = (box, bound)`` (problem B only) makes B pick a ``sigma_q`` that
     grows the set: minimise ``int_box sigma_q`` (``bound`` None) or require ``int_box sigma_q <= bound``.
     """
     nz, n = sets.nz, sets.n
@@ -94,8 +101,8 @@ def build_sequential_sdp(sets: LoopSets, alpha: float, lyapunov_degree: int, *, 
     lhs = v - v.compose(subs) - xsq
     i0 = sets.I0()
     if fixed is None:
-        taus = [prog.scalar(f"tau_{i}", nonneg=True) * sets.g[i] for i in i0]
-        s_mat, _ = prog.sos_poly(monomials(nz, 1, 1, state), "S")
+        taus = [prog.scalar(f"tau_{i}", nonneg=True) * sets.g[i] for i in i0] if "g_times_q" in families else []
+        s_mat = prog.sos_poly(monomials(nz, 1, 1, state), "S")[0] if "xSx_times_q" in families else None
         m_v = accumulate(taus + [s_mat], prog)
         m_q, _ = prog.sos_poly(monomials(nz, 1, 0, state), "m_Q")
     else:
@@ -103,7 +110,8 @@ def build_sequential_sdp(sets: LoopSets, alpha: float, lyapunov_degree: int, *, 
     dq = (m_v * q) if fixed is None else (q * m_v)
     target = max(identity_degree(lhs), identity_degree(dq))
     terms = [dq]
-    terms += [sos_times(prog, gi, target, state, name=f"sigma_g{i}") for i, gi in enumerate(sets.g)]
+    if "sos_times_g" in families:
+        terms += [sos_times(prog, gi, target, state, name=f"sigma_g{i}") for i, gi in enumerate(sets.g)]
     terms += [free_times(prog, hk, min(target, hk.degree + eq_degree), state, name=f"p_h{k}") for k, hk in enumerate(sets.h)]
     dec = lhs - accumulate(terms, prog)
     _remainder(prog, dec, identity_degree(dec), "decrease")

@@ -28,7 +28,8 @@ CONTROLLER_KEYS = {"layers", "file", "csv_dir", "state_dict", "architecture", "a
 ANALYSIS_KEYS = {"method", "lyapunov_degree", "products", "samples", "steps", "region", "box", "multiplier_degree",
                  "sublevel", "bisection_steps", "seed", "sequential"}
 SEQUENTIAL_KEYS = {"alpha0": float, "delta_alpha": float, "rel_tol": float, "max_iter": int, "lyapunov_degree": int,
-                   "sigma_q": str, "eq_degree": int, "workers": int, "samples": int, "steps": int, "seed": int}
+                   "sigma_q": str, "eq_degree": int, "workers": int, "samples": int, "steps": int, "seed": int,
+                   "grow": bool, "families": list}
 _EXPR_OK = re.compile(r"^[\w\s.+\-*/^()]*$")
 _TOKEN = re.compile(r"\d+\.?\d*(?:[eE][+-]?\d+)?|\.\d+(?:[eE][+-]?\d+)?|[^\W\d]\w*|\*\*|[-+*/^()]")
 MAX_DEGREE = 100  # of any expression in a problem file
@@ -341,6 +342,14 @@ def _sequential_settings(spec: Any) -> dict:
     out = {}
     for key, value in spec.items():
         kind = SEQUENTIAL_KEYS[key]
+        if kind in (bool, list):
+            from nnsos.analysis.sequential_sdp import FAMILIES
+
+            if not isinstance(value, kind) or (kind is list and not set(value) <= set(FAMILIES)):
+                raise InputError(f"analysis.sequential.{key}: expected a {kind.__name__}"
+                                 + (f" of {', '.join(FAMILIES)}" if kind is list else "") + f", got {value!r}")
+            out[key] = tuple(value) if kind is list else value
+            continue
         ok = isinstance(value, str) if kind is str else (
             isinstance(value, (int, float)) and not isinstance(value, bool) and (kind is float or float(value).is_integer()))
         if not ok or (kind is not str and not value > 0 and key not in ("seed", "eq_degree")):
