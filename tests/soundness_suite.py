@@ -313,5 +313,6 @@ LOOPS: dict[str, Callable[[], tuple[Problem, str]]] = {f.__name__: f for f in (
 
 
 def justification(name: str) -> str:
-    """The first docstring line of a loop's builder."""
-    return (LOOPS[name].__doc__ or "").strip().splitlines()[0]
+    """The first paragraph of a loop's builder docstring, on one line."""
+    first = (LOOPS[name].__doc__ or "").strip().split("\n\n")[0]
+    return " ".join(line.strip() for line in first.splitlines())

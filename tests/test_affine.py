@@ -57,7 +57,7 @@ def make_leaves(n: int) -> tuple[SOSProgram, list[AffinePoly]]:
     free = prog.free_poly(monomials(n, 2), "p")
     gram, _ = prog.sos_poly(monomials(n, 1), "sigma")
     t = prog.scalar("t")
-    c = prog.nonneg_poly(monomials(n, 1, min_degree=1), "c")
+    c = prog.free_poly(monomials(n, 1, min_degree=1), "c", nonneg=True)
     return prog, [free, gram, t, c]
 
 

@@ -60,13 +60,17 @@ def _run(problem, method: Optional[str], solver: str, out: Optional[Path], debug
     raise typer.Exit(0 if result.certified else 1)
 
 
+METHOD = typer.Option(None, help="global | local | local-sdp-only | reduced | sequential")
+SOLVER = typer.Option("clarabel", help="clarabel | scs | cvxopt | mosek")
+OUT = typer.Option(None, help="output folder (default results/<name>/)")
+TIME_LIMIT = typer.Option(None, help="solver time limit per SDP, seconds")
+DEBUG = typer.Option(False, help="show tracebacks")
+
+
 @app.command()
-def verify(problem_file: Path = typer.Argument(..., help="problem YAML file"),
-           method: Optional[str] = typer.Option(None, help="global | local | local-sdp-only | reduced | sequential"),
-           solver: str = typer.Option("clarabel", help="clarabel | scs | cvxopt | mosek"),
-           out: Optional[Path] = typer.Option(None, help="output folder (default results/<name>/)"),
-           time_limit: Optional[float] = typer.Option(None, help="solver time limit per SDP, seconds"),
-           debug: bool = typer.Option(False, help="show tracebacks")) -> None:
+def verify(problem_file: Path = typer.Argument(..., help="problem YAML file"), method: Optional[str] = METHOD,
+           solver: str = SOLVER, out: Optional[Path] = OUT, time_limit: Optional[float] = TIME_LIMIT,
+           debug: bool = DEBUG) -> None:
     """Verify the closed loop described by a problem file."""
     try:
         from nnsos.io.problem_file import load_problem
@@ -82,11 +86,8 @@ def verify(problem_file: Path = typer.Argument(..., help="problem YAML file"),
 @app.command()
 def example(name: Optional[str] = typer.Argument(None, help="example name (see --list)"),
             list_: bool = typer.Option(False, "--list", help="list the built-in examples"),
-            method: Optional[str] = typer.Option(None, help="global | local | local-sdp-only | reduced | sequential"),
-            solver: str = typer.Option("clarabel", help="clarabel | scs | cvxopt | mosek"),
-            out: Optional[Path] = typer.Option(None, help="output folder (default results/<name>/)"),
-            time_limit: Optional[float] = typer.Option(None, help="solver time limit per SDP, seconds"),
-            debug: bool = typer.Option(False, help="show tracebacks")) -> None:
+            method: Optional[str] = METHOD, solver: str = SOLVER, out: Optional[Path] = OUT,
+            time_limit: Optional[float] = TIME_LIMIT, debug: bool = DEBUG) -> None:
     """Run a built-in example from the paper."""
     try:
         from nnsos.examples import describe, get_example

@@ -144,18 +144,10 @@ class SOSProgram:
         return AffinePoly.from_leaf(self._const_basis(), np.array([i]), np.array([1.0]), self.ndec,
                                     LinearLeaf(self._const_basis(), np.array([i]), np.array([1.0])))
 
-    def free_poly(self, basis: np.ndarray, name: str = "p") -> AffinePoly:
-        """A polynomial with free coefficients on ``basis``."""
+    def free_poly(self, basis: np.ndarray, name: str = "p", nonneg: bool = False) -> AffinePoly:
+        """A polynomial with free (``nonneg``: non-negative) coefficients on ``basis``."""
         basis = normalize_basis(basis)
-        start = self._new("free", basis.shape[0], name)
-        idx = np.arange(start, start + basis.shape[0])
-        ones = np.ones(basis.shape[0])
-        return AffinePoly.from_leaf(basis, idx, ones, self.ndec, LinearLeaf(basis, idx, ones))
-
-    def nonneg_poly(self, basis: np.ndarray, name: str = "c") -> AffinePoly:
-        """A polynomial with non-negative coefficients on ``basis`` (e.g. scalar multipliers)."""
-        basis = normalize_basis(basis)
-        start = self._new("nonneg", basis.shape[0], name)
+        start = self._new("nonneg" if nonneg else "free", basis.shape[0], name)
         idx = np.arange(start, start + basis.shape[0])
         ones = np.ones(basis.shape[0])
         return AffinePoly.from_leaf(basis, idx, ones, self.ndec, LinearLeaf(basis, idx, ones))

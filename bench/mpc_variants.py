@@ -1,0 +1,44 @@
+"""What each change to Algorithm 1 buys on the MPC-imitation example (run on demand; ~10 minutes).
+
+Runs the sequential method with one change switched off at a time and prints, side by side in one run,
+the certified area inside [-4, 4] x [-2, 2], alpha^B, the number of SDPs and the wall time.
+"""
+from __future__ import annotations
+
+import time
+
+from nnsos.examples import get_example
+from nnsos.problem import region_area, run_method
+
+VARIANTS = {
+    "default (quartic sparse sigma_q, facial reduction, grow, 2 workers)": ({}, {}),
+    "quadratic sigma_q": ({"sigma_q": "quadratic"}, {}),
+    "no B objective (grow off)": ({"grow": False}, {}),
+    "no facial reduction": ({}, {"facial_reduction": False}),
+    "1 worker (sequential line search)": ({"workers": 1}, {}),
+}
+
+
+def main() -> None:
+    rows = []
+    for label, (seq, solver_opts) in VARIANTS.items():
+        prob = get_example("mpc")
+        prob.settings["sequential"] = {**prob.settings["sequential"], **seq}
+        t0 = time.perf_counter()
+        res = run_method(prob, "sequential", solver_options=solver_opts or None)
+        wall = time.perf_counter() - t0
+        info = res.extra.get("sequential", {})
+        its = info.get("iterations", [])
+        rows.append((label, res.verdict, region_area(prob, res), its[-1]["alpha_B"] if its else None,
+                     len(its), info.get("sdps"), wall))
+        print(f"{label}: {rows[-1][1:]}", flush=True)
+    print("\n| variant | verdict | certified area | alpha_B | iterations | SDPs | wall s |")
+    print("|---|---|---|---|---|---|---|")
+    for r in rows:
+        area = f"{r[2]:.3f}" if r[2] is not None else "-"
+        alpha = f"{r[3]:.4f}" if r[3] is not None else "-"
+        print(f"| {r[0]} | {r[1]} | {area} | {alpha} | {r[4]} | {r[5]} | {r[6]:.1f} |")
+
+
+if __name__ == "__main__":
+    main()
