@@ -11,9 +11,9 @@ from nnsos.examples import get_example
 from nnsos.problem import region_area, run_method
 
 VARIANTS = {
-    "default (quartic sparse sigma_q, facial reduction, grow, 2 workers)": ({}, {}),
+    "default (quartic sparse sigma_q, facial reduction, 2 workers)": ({}, {}),
     "quadratic sigma_q": ({"sigma_q": "quadratic"}, {}),
-    "no B objective (grow off)": ({"grow": False}, {}),
+    "B objective on (grow: least integral of sigma_q)": ({"grow": True}, {}),
     "no facial reduction": ({}, {"facial_reduction": False}),
     "1 worker (sequential line search)": ({"workers": 1}, {}),
 }

@@ -40,7 +40,7 @@ class SequentialOptions:
     sigma_q: str = "quadratic"
     eq_degree: int = 0
     workers: int = 2
-    grow: bool = True
+    grow: bool = False
     families: tuple[str, ...] = FAMILIES
     box: tuple[np.ndarray, np.ndarray] | None = None
     samples: int = 10_000
@@ -147,8 +147,8 @@ def initial_sigma_q(sets: LoopSets) -> tuple[Polynomial | None, str]:
     """``x^T P x`` with ``P - A_lin^T P A_lin = I``; ``None`` with a reason if ``A_lin`` is not Schur."""
     a = sets.loop.linearization()
     rho = float(max(abs(np.linalg.eigvals(a)))) if a.size else 0.0
-    if rho >= 1.0:
-        return None, f"the linearisation at the origin has spectral radius {rho:.4g} >= 1: no initial solution"
+    if rho >= 1.0 - 1e-9:
+        return None, f"the linearisation at the origin has spectral radius {rho:.10g} >= 1: no initial solution"
     p = la.solve_discrete_lyapunov(a.T, np.eye(a.shape[0]))
     p = 0.5 * (p + p.T)
     zv = Polynomial.variables(sets.nz)

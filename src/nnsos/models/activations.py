@@ -41,7 +41,7 @@ class Activation:
         raise NotImplementedError
 
     def derivative(self, v: np.ndarray) -> np.ndarray:
-        """Elementwise derivative (one-sided where not differentiable), for linearisation."""
+        """Elementwise derivative, for linearisation (at a kink: the average of the one-sided derivatives)."""
         h = 1e-7
         return (self.forward(v + h) - self.forward(v - h)) / (2 * h)
 
@@ -91,7 +91,9 @@ class ReLU(Activation):
         return np.maximum(np.asarray(v, dtype=float), 0.0)
 
     def derivative(self, v):
-        return (np.asarray(v) > 0).astype(float)
+        # at the kink the average of the one-sided derivatives (relu(kx) - relu(-kx) = kx linearises to k)
+        v = np.asarray(v)
+        return np.where(v > 0, 1.0, np.where(v < 0, 0.0, 0.5))
 
     def graph(self, v, y, aux):
         return ActivationGraph([y, y - v], [y * (y - v)])
@@ -113,7 +115,8 @@ class LeakyReLU(Activation):
         return np.maximum(v, self.slope * v)
 
     def derivative(self, v):
-        return np.where(np.asarray(v) > 0, 1.0, self.slope)
+        v = np.asarray(v)
+        return np.where(v > 0, 1.0, np.where(v < 0, self.slope, 0.5 * (1.0 + self.slope)))
 
     def graph(self, v, y, aux):
         return ActivationGraph([y - v, y - self.slope * v], [(y - v) * (y - self.slope * v)])
@@ -142,7 +145,8 @@ class Saturation(Activation):
 
     def derivative(self, v):
         v = np.asarray(v)
-        return ((v > self.lo) & (v < self.hi)).astype(float)
+        inside = ((v > self.lo) & (v < self.hi)).astype(float)
+        return np.where((v == self.lo) | (v == self.hi), 0.5, inside)
 
     def graph(self, v, y, aux):
         return ActivationGraph([y - self.lo, self.hi - y, (v - y) * (y - self.lo), (y - v) * (self.hi - y)], [])
