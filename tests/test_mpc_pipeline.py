@@ -191,3 +191,21 @@ def test_training_without_torch_says_how_to_install(monkeypatch, tmp_path):
     monkeypatch.setitem(sys.modules, "torch", None)
     with pytest.raises(InputError, match=r"pip install torch==2\.13\.0"):
         train(data, TrainSettings(epochs=1), cache=tmp_path)
+
+
+def test_reduced_mpc_example_algorithm1(tmp_path, monkeypatch):
+    """CI-sized MPC imitation end to end: small data and training, Algorithm 1 with a quartic sigma_q."""
+    monkeypatch.setenv("NNSOS_MPC_CACHE", str(tmp_path))
+    from nnsos.examples import mpc_problem
+    from nnsos.problem import run_problem
+
+    prob = mpc_problem(epochs=200, samples_grid=50, sequential={"max_iter": 2}, roa_grid=60)
+    prob.compare = ()
+    res = run_problem(prob)
+    assert res.verdict == "LAS", res.reason
+    assert res.region is not None and res.region.degree == 4  # genuinely quartic sigma_q
+    its = res.extra["sequential"]["iterations"]
+    assert [it["alpha_A"] for it in its] == sorted(it["alpha_A"] for it in its)
+    assert res.extra["sequential"]["regions_shrunk_points"] == 0
+    areas = res.extra["areas"]
+    assert 0 < areas["certified"] <= areas["empirical_roa"]
