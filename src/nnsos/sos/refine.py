@@ -60,7 +60,9 @@ def refine_free(program: SOSProgram, x: np.ndarray) -> tuple[np.ndarray, dict]:
     info["after"] = info["before"]
     for free_only in (True, False):
         cols = movable_columns(program, free_only)
-        if cols.size == 0 or info["after"] == 0.0:
+        # a residual already at rounding level is left alone: a least-norm correction would only spread
+        # tiny non-zeros over coefficients that are exactly zero now
+        if cols.size == 0 or info["after"] <= 1e-15 * max(1.0, float(np.abs(x).max())):
             continue
         delta, *_ = la.lstsq(a[:, cols], -(a @ best - b))
         x2 = best.copy()
