@@ -10,7 +10,7 @@ export OMP_NUM_THREADS := 1
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e ".[test,bench,torch]"
+	$(PY) -m pip install -q -e ".[test,bench,torch,mosek]"
 	touch $(STAMP)
 
 demo: $(STAMP)

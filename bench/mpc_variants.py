@@ -11,7 +11,8 @@ from nnsos.examples import get_example
 from nnsos.problem import region_area, run_method
 
 VARIANTS = {
-    "default (quartic sparse sigma_q, facial reduction, 2 workers)": ({}, {}),
+    "default (quartic sparse sigma_q, facial reduction, normalised g and h, 2 workers)": ({}, {}),
+    "g and h not normalised": ({}, {}, {"normalize": False}),
     "quadratic sigma_q": ({"sigma_q": "quadratic"}, {}),
     "B objective on (grow: least integral of sigma_q)": ({"grow": True}, {}),
     "no facial reduction": ({}, {"facial_reduction": False}),
@@ -21,9 +22,10 @@ VARIANTS = {
 
 def main() -> None:
     rows = []
-    for label, (seq, solver_opts) in VARIANTS.items():
+    for label, (seq, solver_opts, *model) in VARIANTS.items():
         prob = get_example("mpc")
         prob.settings["sequential"] = {**prob.settings["sequential"], **seq}
+        prob.settings["model"] = model[0] if model else {}
         t0 = time.perf_counter()
         res = run_method(prob, "sequential", solver_options=solver_opts or None)
         wall = time.perf_counter() - t0

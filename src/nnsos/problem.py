@@ -67,7 +67,7 @@ def run_method(problem: Problem, method: str | None = None, solver: str = "clara
     method = method or problem.method
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; choose one of: {', '.join(METHODS)}")
-    sets = build_loop_sets(problem.loop)
+    sets = build_loop_sets(problem.loop, **problem.settings.get("model", {}))
     overrides = dict(problem.settings.get("global" if method == "global" else "local", {}))
     if method == "global":
         opts = GlobalOptions(**overrides)

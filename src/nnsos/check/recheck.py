@@ -17,24 +17,21 @@ the rounding-error bound ``gamma_{K + 64} * |contributions|``. The soundness rul
    diagonal preferred) and the identity is sound iff ``lambda_min(Q) - eig_err(Q) > ||R||_F``;
 3. ``zero`` identities vanish up to the bound; ``nonneg`` scalars are at least the bound.
 
-Then the claimed Lyapunov function (and region) must be the one the certificate proves (the ``binding``
-check), and the loop, rebuilt from ``data["source"]``, is re-simulated with a fresh seed and searched for
-violations of ``V(x) - V(x+) - |x|^2 >= 0`` (and of invariance for local results) by dense sampling plus
-Nelder-Mead from the worst samples. The verdict is ``confirmed`` only when all of that passes.
+Then the claimed Lyapunov function (and region) must be the one the certificate proves (the ``binding`` check), and
+the loop, rebuilt from ``data["source"]``, is re-simulated with a fresh seed and searched for violations
+(:mod:`nnsos.check.falsify`). The verdict is ``confirmed`` only when all of that passes.
 """
 from __future__ import annotations
 
-from typing import Callable
-
 import numpy as np
-from scipy.optimize import minimize
 
-from nnsos.errors import InputError, NNSOSError
+from nnsos.check.falsify import _rebuild, _state_function, _Uncheckable, resimulate
+from nnsos.check.falsify import REL_TOL, _initial_states, _margins, falsify  # noqa: F401  (re-exported)
+from nnsos.errors import InputError
 from nnsos.poly.polynomial import Polynomial
 
 EPS = float(np.finfo(float).eps)
 DEPTH = 64  # rounding allowance per product chain, added to the number of contributions (as in the run's check)
-REL_TOL = 1e-7  # relative tolerance of the decrease/invariance margins, as in the simulation check
 LYAPUNOV_BLOCKS = ("P", "V")  # Gram block names of V in the global, local and sequential programs
 REGION_BLOCKS = ("sigma_q",)  # Gram block name of the region polynomial of the sequential method
 
@@ -319,86 +316,7 @@ def _binding(data: dict, certs: dict) -> dict:
     return out
 
 
-# ------------------------------------------------------------------------------------------- falsification
-def _margins(loop, v: Callable, x: np.ndarray, inside: Callable | None, region: Callable | None,
-             level: float) -> tuple[np.ndarray, np.ndarray]:
-    """Decrease margin (min with the invariance margin for regions), two normalisations; ``+inf`` outside.
-
-    The first is the simulation check's ``m / (1 + |V(x)|)`` (violation when below ``-REL_TOL``); the second,
-    ``m / (|x|^2 + |V(x)|)``, is scale free, so minimising it does not collapse onto the origin.
-    """
-    xp = loop.step(x)
-    vx = v(x)
-    raw = vx - v(xp) - np.sum(x * x, axis=1)
-    m1 = raw / (1.0 + np.abs(vx))
-    m2 = raw / np.maximum(np.sum(x * x, axis=1) + np.abs(vx), 1e-300)
-    if inside is not None:
-        inv = (level - region(xp)) / (1.0 + abs(level))
-        keep = inside(x)
-        m1 = np.where(keep, np.minimum(m1, inv), np.inf)
-        m2 = np.where(keep, np.minimum(m2, inv), np.inf)
-    # not evaluable (overflow): no evidence either way
-    return np.where(np.isnan(m1), np.inf, m1), np.where(np.isnan(m2), np.inf, m2)
-
-
-def falsify(loop, v: Callable, points: np.ndarray, starts: int = 20, inside: Callable | None = None,
-            region: Callable | None = None, level: float = 0.0) -> dict:
-    """Search for violations of the decrease (and invariance) condition: samples, then Nelder-Mead.
-
-    Parameters
-    ----------
-    loop, v
-        The numeric closed loop (``loop.step``) and the claimed Lyapunov function of the state (batched).
-    points, starts
-        Dense samples of the claimed region; how many of the worst (by the scale-free margin) start a
-        local minimisation.
-    inside, region, level
-        For local results: membership test and the region ``{region <= level}`` (must be invariant).
-
-    Returns
-    -------
-    dict
-        ``worst_margin`` (normalised by ``1 + |V(x)|``, as in the simulation check), ``worst_relative_margin``
-        (scale free), ``worst_point``, ``violations`` (points with margin below ``-REL_TOL``), counts.
-    """
-    m1, m2 = _margins(loop, v, points, inside, region, level)
-    radius = 2.0 * float(np.abs(points).max(initial=1.0))  # stay in the sampled domain
-
-    def objective(z: np.ndarray) -> float:
-        if not np.all(np.isfinite(z)) or np.abs(z).max() > radius:
-            return 1e10
-        try:
-            val = float(_margins(loop, v, z[None, :], inside, region, level)[1][0])
-        except (NNSOSError, FloatingPointError, np.linalg.LinAlgError):
-            return 1e10
-        return min(val, 1e10)
-
-    n = points.shape[1]
-    ends = [minimize(objective, points[i], method="Nelder-Mead", options={
-        "maxiter": 200 * n, "maxfev": 300 * n, "xatol": 1e-12, "fatol": 1e-15}).x
-        for i in np.argsort(m2)[:starts] if np.isfinite(m2[i])]
-    pts = np.vstack([points, np.reshape(ends, (-1, n))])
-    all1, all2 = _margins(loop, v, pts, inside, region, level)
-    w = int(np.argmin(all1))
-    return {"samples": int(points.shape[0]), "starts": len(ends), "worst_margin": float(all1[w]),
-            "worst_point": pts[w].tolist(), "worst_relative_margin": float(all2.min()),
-            "violations": int(np.sum(all1 < -REL_TOL))}
-
-
 # ------------------------------------------------------------------------------------------- driver
-def _rebuild(source):
-    """The problem a result was computed for, from ``{"example": name}`` or ``{"file": path}``."""
-    if isinstance(source, dict) and isinstance(source.get("example"), str):
-        from nnsos.examples import get_example
-
-        return get_example(source["example"])
-    if isinstance(source, dict) and isinstance(source.get("file"), str):
-        from nnsos.io.problem_file import load_problem
-
-        return load_problem(source["file"])
-    raise InputError(f"result.json: source: expected {{'example': name}} or {{'file': path}}, got {source!r:.80}")
-
-
 def _certificates(data: dict) -> dict:
     certs = data.get("certificate")
     if not isinstance(certs, dict) or not certs:
@@ -408,40 +326,6 @@ def _certificates(data: dict) -> dict:
                 or not isinstance(cert.get("vars"), list) or cert.get("nvars") != len(cert["vars"])):
             raise InputError(f"result.json: certificate.{label}: expected {{vars, nvars, constraints}}")
     return certs
-
-
-def _state_function(p: Polynomial, names: list, loop) -> Callable:
-    """``x -> p(x)``, or ``x -> p(x, lambda(x))`` through the forward pass when ``p`` uses lifting variables."""
-    if list(names) == list(loop.state_names):
-        return p
-    from nnsos.models.semialgebraic import build_loop_sets
-
-    sets = build_loop_sets(loop)
-    if list(names) != list(loop.state_names) + sets.lifting_names():
-        raise _Unsound(f"polynomial variables {list(names)} are not the problem's states (and lifting variables)")
-    return sets.evaluator(p, list(names))
-
-
-def _initial_states(problem, region: Callable | None, level: float, samples: int, seed: int):
-    """Simulation starts, falsification samples and membership test of the claim (global or region)."""
-    from nnsos.check.simulation import sample_global, sample_region
-
-    n = problem.loop.n
-    if region is None:
-        dense = sample_global(n, samples // 2, seed=seed + 1)
-        if problem.box is not None:
-            lo, hi = (np.asarray(b, dtype=float) for b in problem.box)
-            rng = np.random.default_rng(seed + 2)
-            dense = np.vstack([dense, rng.uniform(lo, hi, size=(samples - dense.shape[0], n))])
-        return sample_global(n, samples, seed=seed), dense, None
-    if problem.box is None:
-        raise _Unsound("the problem has no box to sample the claimed region in")
-    lo, hi = (np.asarray(b, dtype=float) for b in problem.box)
-    inside = lambda x: region(x) <= level  # noqa: E731
-    x0, dense = (sample_region(inside, lo, hi, samples, seed=s) for s in (seed, seed + 1))
-    if x0.shape[0] == 0:
-        raise _Unsound("no sample of the claimed region found in the problem's box")
-    return x0, dense, inside
 
 
 def recheck(data: dict, samples: int = 20_000, seed: int = 20_251_212, starts: int = 20) -> dict:
@@ -470,8 +354,6 @@ def recheck(data: dict, samples: int = 20_000, seed: int = 20_251_212, starts: i
     InputError
         ``data`` is not a result, its certificate is malformed, or its source cannot be rebuilt.
     """
-    from nnsos.check.simulation import check_trajectories
-
     if not isinstance(data, dict) or not isinstance(data.get("verdict"), str):
         raise InputError("result.json: expected a mapping with a 'verdict' entry")
     out = {"problem": data.get("problem"), "claimed": data["verdict"], "method": data.get("method"),
@@ -493,7 +375,6 @@ def recheck(data: dict, samples: int = 20_000, seed: int = 20_251_212, starts: i
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise InputError(f"result.json: malformed lyapunov/region entry ({type(exc).__name__}: {exc})") from None
     problem = _rebuild(data.get("source"))
-    loop = problem.loop
     reasons = []
     if not out["sound"]:
         bad = [f"{i['certificate']}.{i['name']}: {i['reason']}" for i in out["identities"] if not i["sound"]]
@@ -501,28 +382,17 @@ def recheck(data: dict, samples: int = 20_000, seed: int = 20_251_212, starts: i
     if not out["binding"]["ok"]:
         reasons.append(out["binding"]["reason"])
     try:
-        v = _state_function(v, data["lyapunov"]["vars"], loop)
-        region = _state_function(region, data["region"]["vars"], loop) if local else None
-    except _Unsound as exc:
+        v = _state_function(v, data["lyapunov"]["vars"], problem.loop)
+        region = _state_function(region, data["region"]["vars"], problem.loop) if local else None
+        method = str(data.get("method", "local" if local else "global"))
+        key = "local" if method.startswith("local") else method
+        steps = int(problem.settings.get(key, {}).get("steps", 30 if local else 10))
+        sim, fal, found = resimulate(problem, v, region, level, steps, samples, seed, starts)
+    except _Uncheckable as exc:
         return {**out, "verdict": "rejected", "reason": "; ".join(reasons + [str(exc)])}
-    method = str(data.get("method", "local" if local else "global"))
-    key = "local" if method.startswith("local") else method
-    steps = int(problem.settings.get(key, {}).get("steps", 30 if local else 10))
-    try:
-        x0, dense, inside = _initial_states(problem, region, level, samples, seed)
-    except _Unsound as exc:
-        return {**out, "verdict": "rejected", "reason": "; ".join(reasons + [str(exc)])}
-    sim = check_trajectories(loop, v, x0, steps, inside).to_dict()
-    out["simulation"] = {**sim, "seed": seed}
-    out["falsification"] = falsify(loop, v, dense, starts, inside, region, level)
-    if sim["violations"]:
-        reasons.append(f"simulation found {sim['violations']} violations")
-    fal = out["falsification"]
-    if fal["violations"]:
-        reasons.append(f"falsification found {fal['violations']} violations (worst margin {fal['worst_margin']:.3g} "
-                       f"at {np.round(fal['worst_point'], 6).tolist()})")
-    if reasons:
-        return {**out, "verdict": "rejected", "reason": "; ".join(reasons)}
+    out["simulation"], out["falsification"] = sim, fal
+    if reasons + found:
+        return {**out, "verdict": "rejected", "reason": "; ".join(reasons + found)}
     return {**out, "verdict": "confirmed",
             "reason": (f"all {len(out['identities'])} identities proven independently, V and region "
                        f"{'match the certificate' if out['binding']['checked'] else 'not fully bound to it'}, "

@@ -11,15 +11,11 @@ paper):
   ``delta^2 <= Delta``, and the approximation's exact graph written in ``y' = y - delta``. For tanh this is
   ``v (y - delta) >= 0, delta^2 <= Delta, (y - delta)^2 (1 + (c v)^2) = (c v)^2``.
 
-How ``Delta`` is made provably valid (:func:`sup_error_bound`). Let ``e = f - approx``. On a grid
-``t_0 < ... < t_m`` (``sinh``-spaced, so dense near 0 and geometric far out, with a node at 0) each interval
-``[a, b]`` lies on one side of 0, where ``f'`` and ``approx'`` are both monotone (checked analytically for each
-pair below). Hence ``L_ab = max |f'(s) - approx'(t)|`` over the corners ``s, t in {a, b}`` bounds ``|e'|`` on
-``[a, b]``, and ``|e(x)| <= min(|e(a)| + L_ab (x - a), |e(b)| + L_ab (b - x)) <= (|e(a)| + |e(b)| + L_ab (b - a)) / 2``.
-Beyond the last node ``X`` (when the domain is all of R) both functions approach the same asymptote
-monotonically from the same side, so ``|e| <= max(gap_f(X), gap_approx(X))`` (the ``tail`` methods). The
-bound is multiplied by ``1 + 1e-6`` and increased by ``1e-12``, which dominates the rounding of the
-(stably evaluated) float64 computation, and squared to give ``Delta``.
+``Delta`` is made provably valid by :func:`~nnsos.models.error_bounds.sup_error_bound` (see
+:mod:`nnsos.models.error_bounds`, which also holds :func:`~nnsos.models.error_bounds.minimax_c`; both are
+re-exported here). It needs, for each pair ``f, approx`` below, that ``f'`` and ``approx'`` are monotone on
+each side of 0 and a bound on ``|f - approx|`` beyond a point (the ``tail`` methods); the class docstrings
+say why these hold.
 
 With ``domain_bound = B`` the grid ends at ``B``, ``Delta`` is smaller, and the graph gets the extra inequality
 ``B^2 - v^2 >= 0``: the set then encloses the true graph *restricted to* ``|v| <= B``, which is only sound in
@@ -28,62 +24,21 @@ an analysis whose region keeps the pre-activation within ``B`` (``domain_bound``
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, ClassVar
+from typing import ClassVar
 
 import numpy as np
-from scipy.optimize import minimize_scalar
 from scipy.special import expit
 
 from nnsos.errors import InputError
 from nnsos.models.activations import Activation, ActivationGraph, SoftplusApprox, register_activation
+from nnsos.models.error_bounds import cached_sup_error
+# re-exported: these lived here before nnsos.models.error_bounds was split off
+from nnsos.models.error_bounds import _SUP_CACHE, SAFETY_ABS, SAFETY_REL, minimax_c, sup_error_bound  # noqa: F401
 from nnsos.poly.polynomial import Polynomial
 
 C_TANH = 1.171  # minimax value for tanh (1.17086...); the paper's figure fig:ApproximateActivationFunctions
 C_SP = float(np.log(2.0) ** 2)  # the paper's choice: exact at v = 0 (the minimax value is 0.38096...)
 C_ARCTAN = 0.5051  # minimax value for arctan (0.50508...), reproduced by minimax_c(ArctanEnclosure)
-SAFETY_REL, SAFETY_ABS = 1e-6, 1e-12
-_GRID_STEP, _GRID_REACH = 1e-4, 1e6  # sinh-grid step and reach, in units of the function's length scale
-_SUP_CACHE: dict[tuple, float] = {}
-
-
-def sup_error_bound(error: Callable[[np.ndarray], np.ndarray],
-                    derivatives: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]],
-                    tail: Callable[[float], float], scale: float, domain_bound: float | None = None) -> float:
-    """Rigorous upper bound on ``sup |f - approx|`` over ``|v| <= domain_bound`` (all of R for ``None``).
-
-    Parameters
-    ----------
-    error
-        ``v -> f(v) - approx(v)``, evaluated stably.
-    derivatives
-        ``v -> (f'(v), approx'(v))``; both must be monotone on ``(-inf, 0]`` and on ``[0, inf)``.
-    tail
-        ``X -> bound on |f - approx|`` over ``|v| >= X`` (used only without ``domain_bound``).
-    scale
-        Length scale of the functions (grid spacing near 0 is ``scale * 1e-4``).
-    domain_bound
-        Half-width of the domain, or ``None`` for all of R.
-
-    Returns
-    -------
-    float
-        The bound including the safety factor described in the module docstring.
-    """
-    reach = scale * _GRID_REACH if domain_bound is None else float(domain_bound)
-    n = int(np.ceil(np.arcsinh(reach / scale) / _GRID_STEP))
-    half = scale * np.sinh(np.linspace(0.0, np.arcsinh(reach / scale), n + 1))
-    half[-1] = reach
-    best = 0.0
-    for side in (half, -half):
-        a, b = side[:-1], side[1:]
-        e = np.abs(error(side))
-        fa, ga = derivatives(a)
-        fb, gb = derivatives(b)
-        lip = np.max(np.abs(np.stack([fa - ga, fa - gb, fb - ga, fb - gb])), axis=0)
-        best = max(best, float(np.max((e[:-1] + e[1:] + lip * np.abs(b - a)) / 2)))
-    if domain_bound is None:
-        best = max(best, float(tail(reach)))
-    return best * (1 + SAFETY_REL) + SAFETY_ABS
 
 
 def _sech2(u: np.ndarray) -> np.ndarray:
@@ -211,11 +166,7 @@ class _Enclosure(Activation):
     @property
     def sup_error(self) -> float:
         """Rigorous bound on ``sup |f - approx|`` over the domain, i.e. ``sqrt(Delta)``."""
-        key = (type(self).__name__, tuple(sorted(self.params().items())))
-        if key not in _SUP_CACHE:
-            _SUP_CACHE[key] = sup_error_bound(self.error, self._derivatives, self.tail, self.scale,
-                                              self.domain_bound)
-        return _SUP_CACHE[key]
+        return cached_sup_error(self)
 
     @property
     def Delta(self) -> float:
@@ -430,20 +381,3 @@ class SoftplusEnclosure(_Enclosure):
     def params(self):
         return {"c_sp": self.c_sp, "domain_bound": self.domain_bound}
 
-
-def minimax_c(cls: type[_Enclosure], bracket: tuple[float, float] = (0.05, 5.0), **params) -> float:
-    """The ``c`` minimising the rigorous error bound of enclosure class ``cls`` (e.g. ``C_ARCTAN``).
-
-    Parameters
-    ----------
-    cls
-        :class:`TanhEnclosure`, :class:`SigmoidEnclosure`, :class:`ArctanEnclosure` or :class:`SoftplusEnclosure`.
-    bracket
-        Search interval for ``c``.
-    params
-        Other constructor arguments (e.g. ``domain_bound``).
-    """
-    field_name = {"tanh": "c_tanh", "sigmoid": "c_tanh", "arctan": "c_arctan", "softplus": "c_sp"}[cls.name]
-    res = minimize_scalar(lambda c: cls(**{field_name: c}, **params).sup_error, bounds=bracket,
-                          method="bounded", options={"xatol": 1e-5})
-    return float(res.x)

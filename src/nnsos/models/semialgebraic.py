@@ -111,7 +111,7 @@ class LoopSets:
         return out
 
 
-def build_loop_sets(loop: NeuralLoop, redundant: bool = True) -> LoopSets:
+def build_loop_sets(loop: NeuralLoop, redundant: bool = True, normalize: bool = True) -> LoopSets:
     """Build :class:`LoopSets`: eliminate identity neurons, shift to the equilibrium, collect ``g`` and ``h``.
 
     Parameters
@@ -120,6 +120,9 @@ def build_loop_sets(loop: NeuralLoop, redundant: bool = True) -> LoopSets:
         The closed loop; its origin must be an equilibrium (checked, raises ``EquilibriumError``).
     redundant
         Add the activations' valid redundant inequalities (recommended: keeps SDPs strictly feasible).
+    normalize
+        Scale every ``g_i`` and ``h_j`` to a largest coefficient of 1 (a positive factor: the same set), so
+        that the multipliers of one identity have comparable magnitudes.
     """
     w0 = loop.check_equilibrium()
     w0 = np.where(np.abs(w0) <= SNAP_TOL, 0.0, w0)
@@ -183,6 +186,9 @@ def build_loop_sets(loop: NeuralLoop, redundant: bool = True) -> LoopSets:
     xplus = [_exact_zero_constant(f.compose(subs), f"x+[{j}]", True) for j, f in enumerate(loop.F)]
     h = [_exact_zero_constant(p, f"equality {t}", True) for p, t in zip(h, h_tags)]
     g = [_exact_zero_constant(p, f"inequality {t}", False) for p, t in zip(g, g_tags)]
+    if normalize:
+        g = [p / p.max_abs_coef() if p.nterms else p for p in g]
+        h = [p / p.max_abs_coef() if p.nterms else p for p in h]
     names = list(loop.state_names) + [f"d{loop.neuron_names[i]}" for i in kept]
     for k, i in enumerate(kept):
         names += [f"d{loop.neuron_names[i]}_aux{j}" for j in range(aux_sizes[k])]

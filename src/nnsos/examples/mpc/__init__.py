@@ -24,7 +24,6 @@ import numpy as np
 from nnsos.examples.mpc.data import DataSettings, cache_dir as _cache_dir, load_or_generate, settings_hash
 from nnsos.examples.mpc.train import TrainSettings, forward, remove_offset, train
 from nnsos.examples.mpc.tube import A_PLANT, B_PLANT, TubeMPC, tube_mpc
-from nnsos.models.activations import ReLU
 from nnsos.models.builders import feedforward_loop
 from nnsos.models.networks import FeedForward, Layer
 from nnsos.models.loop import NeuralLoop
