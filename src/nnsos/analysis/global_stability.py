@@ -87,7 +87,7 @@ def verify_global(sets: LoopSets, opts: GlobalOptions | None = None, solver: str
     sim = None
     lyap = None
     if report is not None and report.sound:
-        lyap = _state_polynomial(sol.value(v), sets.n)
+        lyap, _ = sets.unshift(sol.value(v))
         x0 = sample_global(sets.n, opts.samples, seed=opts.seed)
         sim = check_trajectories(sets.loop, lambda x: lyap(x), x0, opts.steps)
     t3 = time.perf_counter()
@@ -109,10 +109,3 @@ def verify_global(sets: LoopSets, opts: GlobalOptions | None = None, solver: str
     return AnalysisResult(verdict, reason, "global", solver, sol.status.value, checks, timing, prog.sizes(),
                           lyapunov=lyap, lyapunov_vars=list(sets.loop.state_names), extra=extra,
                           certificates=[("decrease", prog, sol.x)] if sol.ok else [])
-
-
-def _state_polynomial(p: Polynomial, n: int) -> Polynomial:
-    """Restrict a polynomial that only uses the first ``n`` variables to those variables."""
-    if p.nterms and np.any(p.exps[:, n:]):
-        raise ValueError("polynomial depends on lifting variables")
-    return Polynomial(p.exps[:, :n].copy(), p.coefs.copy(), check=False) if p.nterms else Polynomial.zero(n)

@@ -7,7 +7,6 @@ target degree ``D`` so that no multiplier creates a monomial the remainder canno
 * :func:`sos_times` -- ``sigma(z) g(z)`` with ``sigma`` SOS of degree ``<= D - deg g`` (``sigma^{Delta V}_ineq``);
   ``no_constant`` drops the constant monomial from ``sigma``'s basis, which is required when the identity
   is tight at the equilibrium and ``g`` is strictly positive there;
-* :func:`scalar_times` -- ``c g`` with ``c >= 0`` (the products ``g_i q`` that problem B fixes);
 * :func:`free_times` -- ``p(z) h(z)`` with ``p`` free of degree ``<= D - deg h`` (``p^{Delta V}_eq``);
 * :func:`pair_products` -- the products ``g_i g_j`` (Schmuedgen-type terms, paper's remark on products).
 """
@@ -44,12 +43,6 @@ def sos_times(prog: SOSProgram, g: Polynomial, target_degree: int, variables: Se
     basis = monomials(prog.nvars, top, low, variables)
     sigma, _ = prog.sos_poly(basis, name)
     return sigma * g
-
-
-def scalar_times(prog: SOSProgram, g: Polynomial, name: str = "c") -> AffinePoly:
-    """``c * g`` with a scalar ``c >= 0``."""
-    c = prog.scalar(name, nonneg=True)
-    return c * g
 
 
 def free_times(prog: SOSProgram, h: Polynomial, target_degree: int, variables: Sequence[int] | None = None,

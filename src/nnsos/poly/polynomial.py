@@ -261,13 +261,11 @@ class Polynomial:
         if not subs:
             raise PolynomialInvariantError("compose of a polynomial in 0 variables needs the target variable count")
         m = subs[0].nvars
-        images = monomial_images(self.exps, subs, m)
-        result = Polynomial.zero(m)
-        pieces = [img * float(c) for img, c in zip(images, self.coefs)]
-        if pieces:
-            e, c = combine_terms(np.vstack([p.exps for p in pieces]), np.concatenate([p.coefs for p in pieces]))
-            result = Polynomial(e, c, check=False)
-        return result
+        pieces = [img * float(c) for img, c in zip(monomial_images(self.exps, subs, m), self.coefs)]
+        if not pieces:
+            return Polynomial.zero(m)
+        e, c = combine_terms(np.vstack([p.exps for p in pieces]), np.concatenate([p.coefs for p in pieces]))
+        return Polynomial(e, c, check=False)
 
     def diff(self, index: int) -> "Polynomial":
         """Partial derivative with respect to variable ``index``."""

@@ -15,7 +15,6 @@ blocks. A Gram block of size ``s`` is stored as ``svec(Q)``: the upper triangle 
 """
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -24,7 +23,6 @@ import scipy.sparse as sp
 from nnsos.errors import InputError
 from nnsos.poly.affine import AffinePoly, GramLeaf, LinearLeaf
 from nnsos.poly.basis import normalize_basis
-from nnsos.poly.polynomial import Polynomial
 
 SQRT2 = float(np.sqrt(2.0))
 
@@ -119,14 +117,12 @@ class SOSProgram:
     gram_polys: dict[int, AffinePoly] = field(default_factory=dict)
     objective: AffinePoly | None = None
     sense: str = "min"
-    build_seconds: float = 0.0
 
     def __post_init__(self) -> None:
         if not self.names:
             self.names = [f"z{i}" for i in range(self.nvars)]
         if len(self.names) != self.nvars:
             raise InputError(f"SOSProgram: expected {self.nvars} variable names, got {len(self.names)}")
-        self._t0 = time.perf_counter()
 
     # ------------------------------------------------------------------ decision variables
     def _new(self, kind: str, length: int, name: str) -> int:
@@ -248,7 +244,3 @@ class SOSProgram:
         """SDP size summary: PSD block sizes, equality rows, decision variables."""
         a, _, _ = self.equality_rows()
         return {"psd_blocks": [b.size for b in self.blocks], "n_eq": int(a.shape[0]), "n_vars": int(self.ndec)}
-
-    def value(self, expr: AffinePoly, x: np.ndarray) -> Polynomial:
-        """Polynomial value of ``expr`` at decision vector ``x``."""
-        return expr.value(x)
