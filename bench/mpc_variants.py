@@ -11,8 +11,8 @@ from nnsos.examples import get_example
 from nnsos.problem import region_area, run_method
 
 VARIANTS = {
-    "default (quartic sparse sigma_q, facial reduction, normalised g and h, 2 workers)": ({}, {}),
-    "g and h not normalised": ({}, {}, {"normalize": False}),
+    "default (quartic sparse sigma_q, facial reduction, 2 workers)": ({}, {}),
+    "g and h normalised to unit coefficients": ({}, {}, {"normalize": True}),
     "quadratic sigma_q": ({"sigma_q": "quadratic"}, {}),
     "B objective on (grow: least integral of sigma_q)": ({"grow": True}, {}),
     "no facial reduction": ({}, {"facial_reduction": False}),

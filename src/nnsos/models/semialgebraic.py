@@ -111,7 +111,7 @@ class LoopSets:
         return out
 
 
-def build_loop_sets(loop: NeuralLoop, redundant: bool = True, normalize: bool = True) -> LoopSets:
+def build_loop_sets(loop: NeuralLoop, redundant: bool = True, normalize: bool = False) -> LoopSets:
     """Build :class:`LoopSets`: eliminate identity neurons, shift to the equilibrium, collect ``g`` and ``h``.
 
     Parameters
@@ -122,7 +122,9 @@ def build_loop_sets(loop: NeuralLoop, redundant: bool = True, normalize: bool = 
         Add the activations' valid redundant inequalities (recommended: keeps SDPs strictly feasible).
     normalize
         Scale every ``g_i`` and ``h_j`` to a largest coefficient of 1 (a positive factor: the same set), so
-        that the multipliers of one identity have comparable magnitudes.
+        that the multipliers of one identity have comparable magnitudes. Off by default: on the MPC example it
+        changed neither the certified area nor the solver statuses and cost 15 % more time
+        (``bench/mpc_variants.py``).
     """
     w0 = loop.check_equilibrium()
     w0 = np.where(np.abs(w0) <= SNAP_TOL, 0.0, w0)
