@@ -19,7 +19,7 @@ import numpy as np
 import scipy.linalg as la
 
 from nnsos.analysis.line_search import Evaluator, bisection
-from nnsos.analysis.result import AnalysisResult
+from nnsos.analysis.result import AnalysisResult, decide
 from nnsos.analysis.sequential_sdp import FAMILIES, SequentialSDP, box_moments, build_sequential_sdp
 from nnsos.check.certificate import CertificateReport, check_certificate
 from nnsos.check.simulation import check_trajectories, sample_region
@@ -229,8 +229,6 @@ def regions_nested(sets: LoopSets, trace: Trace, box: tuple[np.ndarray, np.ndarr
 def verify_sequential(sets: LoopSets, opts: SequentialOptions, solver: str = "clarabel", sopts: dict | None = None,
                       progress: ProgressFn = lambda s: None) -> AnalysisResult:
     """Algorithm 1 end to end: the last certified region ``{x : sigma_q(x) <= alpha}``, checked and simulated."""
-    from nnsos.analysis.result import decide
-
     t0 = time.perf_counter()
     best, trace, msg = algorithm1(sets, opts, solver, sopts, progress)
     t1 = time.perf_counter()

@@ -21,6 +21,13 @@ from nnsos.errors import InputError
 from nnsos.poly.polynomial import Polynomial
 
 
+def _real(value: object, what: str) -> float:
+    """A finite real parameter, or an :class:`InputError` naming it."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not np.isfinite(value):
+        raise InputError(f"{what}: expected a finite number, got {value!r}")
+    return float(value)
+
+
 @dataclass(frozen=True)
 class ActivationGraph:
     """Polynomial description of one neuron's graph."""
@@ -107,7 +114,7 @@ class LeakyReLU(Activation):
     name: ClassVar[str] = "leaky_relu"
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.slope) and 0.0 <= self.slope < 1.0):
+        if not 0.0 <= _real(self.slope, "leaky_relu.slope") < 1.0:
             raise InputError(f"leaky_relu.slope: expected a value in [0, 1), got {self.slope}")
 
     def forward(self, v):
@@ -137,7 +144,7 @@ class Saturation(Activation):
     name: ClassVar[str] = "saturation"
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.lo) and np.isfinite(self.hi) and self.lo < self.hi):
+        if not _real(self.lo, "saturation.lo") < _real(self.hi, "saturation.hi"):
             raise InputError(f"saturation: expected lo < hi, got lo={self.lo}, hi={self.hi}")
 
     def forward(self, v):
@@ -166,7 +173,7 @@ class SoftplusApprox(Activation):
     name: ClassVar[str] = "softplus_approx"
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.c_sp) and self.c_sp > 0):
+        if not _real(self.c_sp, "softplus_approx.c_sp") > 0:
             raise InputError(f"softplus_approx.c_sp: expected a positive value, got {self.c_sp}")
 
     def forward(self, v):
@@ -197,7 +204,7 @@ class TanhApprox(Activation):
     name: ClassVar[str] = "tanh_approx"
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.c_tanh) and self.c_tanh > 0):
+        if not _real(self.c_tanh, "tanh_approx.c_tanh") > 0:
             raise InputError(f"tanh_approx.c_tanh: expected a positive value, got {self.c_tanh}")
 
     def forward(self, v):
