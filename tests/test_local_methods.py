@@ -117,3 +117,17 @@ def test_problem_file_sequential_settings():
     base["analysis"]["sequential"] = {"max_iter": -1}
     with pytest.raises(InputError, match=r"analysis\.sequential\.max_iter"):
         problem_from_dict(base)
+
+
+@pytest.mark.parametrize("method", ["global", "local", "sequential"])
+def test_domain_bounded_enclosure_is_never_certified(method):
+    """An enclosure valid only for |v| <= B cannot back a certificate (nothing proves the region stays inside)."""
+    from nnsos.models.enclosures import TanhEnclosure
+    from nnsos.problem import Problem
+
+    x, w = Polynomial.variables(2)
+    loop = NeuralLoop(np.array([[1.0]]), np.zeros((1, 1)), np.zeros(1), [TanhEnclosure(domain_bound=2.0)],
+                      [0.5 * x - 0.1 * w], ["x"])
+    (xx,) = Polynomial.variables(1)
+    res = run_method(Problem("bounded", loop, method, [1.0 - xx * xx], (np.array([-1.0]), np.array([1.0]))), method)
+    assert res.verdict == "not_certified" and "domain_bound" in res.reason

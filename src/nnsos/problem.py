@@ -67,6 +67,13 @@ def run_method(problem: Problem, method: str | None = None, solver: str = "clara
     method = method or problem.method
     if method not in METHODS:
         raise InputError(f"unknown method {method!r}; choose one of: {', '.join(METHODS)}")
+    bounded = sorted({a.name for a in problem.loop.activations if getattr(a, "domain_bound", None) is not None})
+    if bounded:
+        # an enclosure valid only for |v| <= B proves nothing where the certified set leaves that domain, and
+        # nothing here proves that it does not
+        return AnalysisResult("not_certified", f"activations {bounded} are enclosed only on a bounded domain "
+                              "(domain_bound); certificates cannot use such enclosures yet", method, solver, "none",
+                              {"sound": False, "residual_max": None, "gram_min_eig": None, "simulation_violations": None})
     sets = build_loop_sets(problem.loop, **problem.settings.get("model", {}))
     overrides = dict(problem.settings.get("global" if method == "global" else "local", {}))
     if method == "global":

@@ -73,11 +73,6 @@ def verify_global(sets: LoopSets, opts: GlobalOptions | None = None, solver: str
                   solver_options: dict | None = None) -> AnalysisResult:
     """Run the global analysis end to end: build, solve, check the certificate, simulate, decide."""
     opts = opts or GlobalOptions()
-    local_only = [a.name for a in sets.loop.activations if getattr(a, "domain_bound", None) is not None]
-    if local_only:
-        return AnalysisResult("not_certified", f"activations {sorted(set(local_only))} are enclosed only on a bounded "
-                              "domain (domain_bound), which a global analysis cannot use", "global", solver, "none",
-                              {"sound": False, "residual_max": None, "gram_min_eig": None, "simulation_violations": None})
     t0 = time.perf_counter()
     prog, v = build_global_program(sets, opts)
     t1 = time.perf_counter()
