@@ -128,13 +128,9 @@ def check(result_file: Path = typer.Argument(..., help="result.json written by v
         import json
 
         from nnsos.check.recheck import recheck
+        from nnsos.io.documents import load_document
 
-        if not result_file.is_file():
-            raise NNSOSError(f"result file {str(result_file)!r} not found")
-        try:
-            data = json.loads(result_file.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise NNSOSError(f"{result_file.name}: not valid JSON ({str(exc).splitlines()[0]})") from None
+        data = load_document(result_file, "result file")
         if samples < 1 or starts < 0:
             raise NNSOSError(f"--samples must be positive and --starts non-negative, got {samples}, {starts}")
         t0 = time.perf_counter()

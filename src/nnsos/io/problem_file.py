@@ -12,9 +12,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from nnsos.errors import InputError, NNSOSError
+from nnsos.io.documents import load_document
 from nnsos.models.activations import make_activation
 from nnsos.models.builders import backward_euler_loop, feedforward_loop, ren_loop
 from nnsos.models.networks import FeedForward, Layer
@@ -219,14 +219,7 @@ def _controller(spec: dict, n_in: int, base: Path) -> FeedForward:
 def load_problem(path: str | Path) -> Problem:
     """Load and validate a YAML problem file."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"problem file {str(path)!r} not found")
-    try:
-        data = yaml.safe_load(path.read_text(encoding="utf-8"))
-    except (yaml.YAMLError, UnicodeDecodeError) as exc:
-        raise InputError(f"{path.name}: not valid YAML ({str(exc).splitlines()[0]})") from None
-    except RecursionError:
-        raise InputError(f"{path.name}: not valid YAML (nested too deeply)") from None
+    data = load_document(path, "problem file")
     if data is None:
         raise InputError(f"{path.name}: the file is empty")
     problem = problem_from_dict(data, path.parent)
