@@ -66,3 +66,17 @@ def test_verify_problem_file(tmp_path):
     res = nnsos("verify", str(ROOT / "problems" / "msd.yaml"), "--out", str(tmp_path))
     assert res.returncode == 0, res.stderr
     assert json.loads((tmp_path / "result.json").read_text())["verdict"] == "GAS"
+
+
+def test_batch_summary_and_error_rows(tmp_path):
+    folder = tmp_path / "problems"
+    folder.mkdir()
+    (folder / "msd.yaml").write_text((ROOT / "problems" / "msd.yaml").read_text())
+    (folder / "broken.yaml").write_text("name: broken\nstates: [x]\nplant: [1, 2\n")
+    res = nnsos("batch", str(folder), "--out", str(tmp_path / "out"), "--workers", "2")
+    assert res.returncode == 1, res.stderr  # one problem is not certified (it does not even load)
+    rows = {r["problem"]: r for r in json.loads((tmp_path / "out" / "summary.json").read_text())}
+    assert rows["msd_yaml"]["verdict"] == "GAS" and rows["msd_yaml"]["sound"] is True
+    assert rows["broken"]["verdict"] == "error" and "not valid YAML" in rows["broken"]["reason"]
+    assert (tmp_path / "out" / "msd_yaml" / "result.json").exists()
+    assert "| msd_yaml | global | GAS |" in (tmp_path / "out" / "summary.md").read_text()

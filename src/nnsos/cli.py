@@ -103,19 +103,6 @@ def example(name: Optional[str] = typer.Argument(None, help="example name (see -
         _fail(exc, debug)
 
 
-def _plain(obj):
-    """JSON-ready copy of a report (numpy scalars to Python numbers, non-finite floats to strings)."""
-    import math
-
-    if isinstance(obj, dict):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if hasattr(obj, "item") and not isinstance(obj, (str, bytes)):  # numpy scalar
-        obj = obj.item()
-    return str(obj) if isinstance(obj, float) and not math.isfinite(obj) else obj
-
-
 @app.command()
 def check(result_file: Path = typer.Argument(..., help="result.json written by verify/example"),
           out: Optional[Path] = typer.Option(None, help="write the re-check report to this JSON file"),
@@ -129,6 +116,7 @@ def check(result_file: Path = typer.Argument(..., help="result.json written by v
 
         from nnsos.check.recheck import recheck
         from nnsos.io.documents import load_document
+        from nnsos.report.writer import jsonable
 
         data = load_document(result_file, "result file")
         if samples < 1 or starts < 0:
@@ -152,9 +140,33 @@ def check(result_file: Path = typer.Argument(..., help="result.json written by v
                       f"({time.perf_counter() - t0:.2f}s)")
         if out is not None:
             out.parent.mkdir(parents=True, exist_ok=True)
-            out.write_text(json.dumps(_plain(rep), indent=2) + "\n", encoding="utf-8")
+            out.write_text(json.dumps(jsonable(rep), indent=2) + "\n", encoding="utf-8")
             console.print(f"  wrote {out}")
         raise typer.Exit(0 if ok else 1)
+    except typer.Exit:
+        raise
+    except Exception as exc:  # noqa: BLE001
+        _fail(exc, debug)
+
+
+@app.command()
+def batch(spec: str = typer.Argument(..., help="a folder of problem YAML files, or a glob pattern"),
+          out: Path = typer.Option(Path("results/batch"), help="output folder (one subfolder per problem)"),
+          workers: int = typer.Option(2, help="local worker processes"), method: Optional[str] = METHOD,
+          solver: str = SOLVER, debug: bool = DEBUG) -> None:
+    """Verify many problem files on a local process pool; writes summary.json and summary.md."""
+    try:
+        from nnsos.batch import problem_files, run_batch
+
+        files = problem_files(spec)
+        if workers < 1:
+            raise NNSOSError(f"--workers must be at least 1, got {workers}")
+        console.print(f"[bold]nnsos batch[/bold]: {len(files)} problem files, {workers} workers")
+        rows = run_batch(files, out, workers, method, solver)
+        for r in rows:
+            console.print(f"  {r['problem']:24s} {r['verdict']:14s} {r['total_s']:7.2f}s  {r['reason'][:70]}")
+        console.print(f"  wrote {out / 'summary.json'}, {out / 'summary.md'}")
+        raise typer.Exit(0 if all(r["verdict"] in ("GAS", "LAS") for r in rows) else 1)
     except typer.Exit:
         raise
     except Exception as exc:  # noqa: BLE001

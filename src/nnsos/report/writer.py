@@ -13,13 +13,14 @@ from nnsos.problem import Problem
 from nnsos.report import plots
 
 
-def _jsonable(obj):
+def jsonable(obj):
+    """JSON-ready copy: numpy arrays and scalars to Python values, non-finite floats to strings."""
     if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
+        return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
+        return [jsonable(v) for v in obj]
     if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
+        return jsonable(obj.tolist())
     if isinstance(obj, (np.floating, float)):
         f = float(obj)
         return f if math.isfinite(f) else str(f)
@@ -38,7 +39,7 @@ def write_json(result: AnalysisResult, problem: Problem, path: Path) -> dict:
         from nnsos.check.serialize import certificate_to_dict
 
         data["certificate"] = {label: certificate_to_dict(prog, x) for label, prog, x in result.certificates}
-    data = _jsonable(data)
+    data = jsonable(data)
     path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
     return data
 
