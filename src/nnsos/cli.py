@@ -5,12 +5,13 @@ Exit codes: 0 stability certified, 1 not certified, 2 bad input or internal erro
 """
 from __future__ import annotations
 
+import functools
 import os
 import sys
 import time
 import traceback
 from pathlib import Path
-from typing import Optional
+from typing import Callable, Optional
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
@@ -32,7 +33,22 @@ def _fail(exc: BaseException, debug: bool) -> None:
     raise typer.Exit(2)
 
 
-def _run(problem, method: Optional[str], solver: str, out: Optional[Path], debug: bool, time_limit: Optional[float]) -> None:
+def _reported(command: Callable) -> Callable:
+    """Every failure of a command becomes one line on stderr and exit code 2 (traceback with ``--debug``)."""
+
+    @functools.wraps(command)
+    def wrapper(*args, **kwargs):
+        try:
+            return command(*args, **kwargs)
+        except typer.Exit:
+            raise
+        except Exception as exc:  # noqa: BLE001 - the command-line contract: no traceback unless --debug
+            _fail(exc, kwargs.get("debug", False))
+
+    return wrapper
+
+
+def _run(problem, method: Optional[str], solver: str, out: Optional[Path], time_limit: Optional[float]) -> None:
     from nnsos.problem import run_problem
     from nnsos.report.writer import write_outputs
 
@@ -68,109 +84,93 @@ DEBUG = typer.Option(False, help="show tracebacks")
 
 
 @app.command()
+@_reported
 def verify(problem_file: Path = typer.Argument(..., help="problem YAML file"), method: Optional[str] = METHOD,
            solver: str = SOLVER, out: Optional[Path] = OUT, time_limit: Optional[float] = TIME_LIMIT,
            debug: bool = DEBUG) -> None:
     """Verify the closed loop described by a problem file."""
-    try:
-        from nnsos.io.problem_file import load_problem
+    from nnsos.io.problem_file import load_problem
 
-        problem = load_problem(problem_file)
-        _run(problem, method, solver, out, debug, time_limit)
-    except typer.Exit:
-        raise
-    except Exception as exc:  # noqa: BLE001 - every failure becomes exit code 2 with one line
-        _fail(exc, debug)
+    problem = load_problem(problem_file)
+    _run(problem, method, solver, out, time_limit)
 
 
 @app.command()
+@_reported
 def example(name: Optional[str] = typer.Argument(None, help="example name (see --list)"),
             list_: bool = typer.Option(False, "--list", help="list the built-in examples"),
             method: Optional[str] = METHOD, solver: str = SOLVER, out: Optional[Path] = OUT,
             time_limit: Optional[float] = TIME_LIMIT, debug: bool = DEBUG) -> None:
     """Run a built-in example from the paper."""
-    try:
-        from nnsos.examples import describe, get_example
+    from nnsos.examples import describe, get_example
 
-        if list_ or name is None:
-            for key, text in describe().items():
-                print(f"{key:16s} {text}")
-            raise typer.Exit(0)
-        _run(get_example(name), method, solver, out, debug, time_limit)
-    except typer.Exit:
-        raise
-    except Exception as exc:  # noqa: BLE001
-        _fail(exc, debug)
+    if list_ or name is None:
+        for key, text in describe().items():
+            print(f"{key:16s} {text}")
+        raise typer.Exit(0)
+    _run(get_example(name), method, solver, out, time_limit)
 
 
 @app.command()
+@_reported
 def check(result_file: Path = typer.Argument(..., help="result.json written by verify/example"),
           out: Optional[Path] = typer.Option(None, help="write the re-check report to this JSON file"),
           samples: int = typer.Option(20_000, help="re-simulation and falsification samples"),
           starts: int = typer.Option(20, help="local minimisations of the decrease margin"),
           seed: int = typer.Option(20_251_212, help="random seed of the re-check"),
-          debug: bool = typer.Option(False, help="show tracebacks")) -> None:
+          debug: bool = DEBUG) -> None:
     """Re-check a saved certificate from scratch (separate code path), re-simulate and try to falsify it."""
-    try:
-        import json
+    import json
 
-        from nnsos.check.recheck import recheck
-        from nnsos.io.documents import load_document
-        from nnsos.report.writer import jsonable
+    from nnsos.check.recheck import recheck
+    from nnsos.io.documents import load_document
+    from nnsos.report.writer import jsonable
 
-        data = load_document(result_file, "result file")
-        if samples < 1 or starts < 0:
-            raise NNSOSError(f"--samples must be positive and --starts non-negative, got {samples}, {starts}")
-        t0 = time.perf_counter()
-        rep = recheck(data, samples=samples, seed=seed, starts=starts)
-        console.print(f"[bold]nnsos check[/bold] {result_file}: problem {rep['problem']}, claimed {rep['claimed']} "
-                      f"({rep['method']})")
-        for ident in rep["identities"]:
-            console.print(f"  identity {ident['certificate']}.{ident['name']} ({ident['kind']}): sound {ident['sound']}  "
-                          f"residual_max {ident['residual_max']}  gram_min_eig {ident['gram_min_eig']}  "
-                          f"margin_needed {ident['margin_needed']}" + (f"  [{ident['reason']}]" if ident["reason"] else ""))
-        if rep["simulation"] is not None:
-            sim, fal = rep["simulation"], rep["falsification"]
-            console.print(f"  simulation {sim['n_samples']} samples x {sim['steps']} steps: violations {sim['violations']}")
-            console.print(f"  falsification {fal['samples']} samples + {fal['starts']} local searches: violations "
-                          f"{fal['violations']}, worst margin {fal['worst_margin']:.3g}")
-        ok = rep["verdict"] == "confirmed"
-        colour = "green" if ok else "red"
-        console.print(f"check [bold {colour}]{rep['verdict']}[/bold {colour}]: {rep['reason']} "
-                      f"({time.perf_counter() - t0:.2f}s)")
-        if out is not None:
-            out.parent.mkdir(parents=True, exist_ok=True)
-            out.write_text(json.dumps(jsonable(rep), indent=2) + "\n", encoding="utf-8")
-            console.print(f"  wrote {out}")
-        raise typer.Exit(0 if ok else 1)
-    except typer.Exit:
-        raise
-    except Exception as exc:  # noqa: BLE001
-        _fail(exc, debug)
+    data = load_document(result_file, "result file")
+    if samples < 1 or starts < 0:
+        raise NNSOSError(f"--samples must be positive and --starts non-negative, got {samples}, {starts}")
+    t0 = time.perf_counter()
+    rep = recheck(data, samples=samples, seed=seed, starts=starts)
+    console.print(f"[bold]nnsos check[/bold] {result_file}: problem {rep['problem']}, claimed {rep['claimed']} "
+                  f"({rep['method']})")
+    for ident in rep["identities"]:
+        console.print(f"  identity {ident['certificate']}.{ident['name']} ({ident['kind']}): sound {ident['sound']}  "
+                      f"residual_max {ident['residual_max']}  gram_min_eig {ident['gram_min_eig']}  "
+                      f"margin_needed {ident['margin_needed']}" + (f"  [{ident['reason']}]" if ident["reason"] else ""))
+    if rep["simulation"] is not None:
+        sim, fal = rep["simulation"], rep["falsification"]
+        console.print(f"  simulation {sim['n_samples']} samples x {sim['steps']} steps: violations {sim['violations']}")
+        console.print(f"  falsification {fal['samples']} samples + {fal['starts']} local searches: violations "
+                      f"{fal['violations']}, worst margin {fal['worst_margin']:.3g}")
+    ok = rep["verdict"] == "confirmed"
+    colour = "green" if ok else "red"
+    console.print(f"check [bold {colour}]{rep['verdict']}[/bold {colour}]: {rep['reason']} "
+                  f"({time.perf_counter() - t0:.2f}s)")
+    if out is not None:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(jsonable(rep), indent=2) + "\n", encoding="utf-8")
+        console.print(f"  wrote {out}")
+    raise typer.Exit(0 if ok else 1)
 
 
 @app.command()
+@_reported
 def batch(spec: str = typer.Argument(..., help="a folder of problem YAML files, or a glob pattern"),
           out: Path = typer.Option(Path("results/batch"), help="output folder (one subfolder per problem)"),
           workers: int = typer.Option(2, help="local worker processes"), method: Optional[str] = METHOD,
           solver: str = SOLVER, debug: bool = DEBUG) -> None:
     """Verify many problem files on a local process pool; writes summary.json and summary.md."""
-    try:
-        from nnsos.batch import problem_files, run_batch
+    from nnsos.batch import problem_files, run_batch
 
-        files = problem_files(spec)
-        if workers < 1:
-            raise NNSOSError(f"--workers must be at least 1, got {workers}")
-        console.print(f"[bold]nnsos batch[/bold]: {len(files)} problem files, {workers} workers")
-        rows = run_batch(files, out, workers, method, solver)
-        for r in rows:
-            console.print(f"  {r['problem']:24s} {r['verdict']:14s} {r['total_s']:7.2f}s  {r['reason'][:70]}")
-        console.print(f"  wrote {out / 'summary.json'}, {out / 'summary.md'}")
-        raise typer.Exit(0 if all(r["verdict"] in ("GAS", "LAS") for r in rows) else 1)
-    except typer.Exit:
-        raise
-    except Exception as exc:  # noqa: BLE001
-        _fail(exc, debug)
+    files = problem_files(spec)
+    if workers < 1:
+        raise NNSOSError(f"--workers must be at least 1, got {workers}")
+    console.print(f"[bold]nnsos batch[/bold]: {len(files)} problem files, {workers} workers")
+    rows = run_batch(files, out, workers, method, solver)
+    for r in rows:
+        console.print(f"  {r['problem']:24s} {r['verdict']:14s} {r['total_s']:7.2f}s  {r['reason'][:70]}")
+    console.print(f"  wrote {out / 'summary.json'}, {out / 'summary.md'}")
+    raise typer.Exit(0 if all(r["verdict"] in ("GAS", "LAS") for r in rows) else 1)
 
 
 def main() -> None:
