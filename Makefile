@@ -10,7 +10,7 @@ export OMP_NUM_THREADS := 1
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e ".[test,bench,torch,mosek]"
+	$(PY) -m pip install -q -e ".[test,bench,torch,mosek,cluster]"
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -26,7 +26,8 @@ fuzz: $(STAMP)
 	NNSOS_FUZZ_EXAMPLES=10000 $(PY) -m pytest -q -m fuzz
 
 bench: $(STAMP)
-	$(PY) bench/bench_build.py
+	$(PY) -m pip install -q -e ".[peers]"
+	$(VENV)/bin/nnsos bench
 
 clean:
 	rm -rf $(VENV) results .pytest_cache .hypothesis

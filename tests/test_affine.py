@@ -194,3 +194,21 @@ def test_inconsistent_constructor() -> None:
 
     with pytest.raises(PolynomialInvariantError):
         AffinePoly(np.zeros((2, 1), dtype=np.int64), sp.csr_matrix((3, 1)), np.zeros(2), None)
+
+
+def test_long_sums_stay_flat_and_picklable() -> None:
+    # Algorithm 1's workers return programs whose identities sum hundreds of multiplier terms
+    import pickle
+
+    from nnsos.poly.affine import SumExpr
+
+    prog = SOSProgram(2)
+    x, y = Polynomial.variables(2)
+    total = prog.scalar("t0") * x
+    for k in range(1, 1500):
+        total = total + prog.scalar(f"t{k}") * (x * float(k) + y)
+    assert isinstance(total.expr, SumExpr) and len(total.expr.terms) == 1500
+    assert all(not isinstance(t, SumExpr) for t in total.expr.terms)
+    back = pickle.loads(pickle.dumps(total))
+    xs = np.arange(prog.ndec, dtype=float)
+    assert back.value(xs) == total.value(xs)

@@ -54,12 +54,23 @@ def test_counterexample_exit_code_and_diagnostic(tmp_path):
 
 
 @pytest.mark.parametrize("args", [("example", "nope"), ("verify", "does_not_exist.yaml"),
-                                  ("example", "msd", "--method", "bogus"), ("example", "msd", "--solver", "sdpa")])
+                                  ("example", "msd", "--method", "bogus"), ("example", "msd", "--solver", "sdpa"),
+                                  ("bench", "--suites", "speed"), ("bench", "--networks", "2xq"),
+                                  ("bench", "--networks", "0x5"), ("bench", "--budget", "-1")])
 def test_bad_input_exit_2_one_line(args, tmp_path):
     res = nnsos(*args, "--out", str(tmp_path)) if args[0] == "example" and len(args) > 2 else nnsos(*args)
     assert res.returncode == 2
     assert res.stderr.strip().count("\n") == 0 and res.stderr.startswith("nnsos: ")
     assert "Traceback" not in res.stderr
+
+
+def test_bench_build_suite_writes_tables(tmp_path):
+    res = nnsos("bench", "--suites", "build", "--out", str(tmp_path))
+    assert res.returncode == 0, res.stderr
+    data = json.loads((tmp_path / "bench.json").read_text())
+    build = data["suites"]["build"]
+    assert build["build_ratio_vs_sumofsquares"] > 1.0  # nnsos builds faster than the sympy-based peer
+    assert "build_ratio_vs_sumofsquares" in (tmp_path / "bench.md").read_text()
 
 
 def test_verify_problem_file(tmp_path):
@@ -80,3 +91,23 @@ def test_batch_summary_and_error_rows(tmp_path):
     assert rows["broken"]["verdict"] == "error" and "not valid YAML" in rows["broken"]["reason"]
     assert (tmp_path / "out" / "msd_yaml" / "result.json").exists()
     assert "| msd_yaml | global | GAS |" in (tmp_path / "out" / "summary.md").read_text()
+
+
+def test_batch_on_a_dask_cluster(tmp_path):
+    distributed = pytest.importorskip("distributed")  # the optional extra 'cluster', installed by make test
+    from nnsos.batch import run_batch
+
+    files = [ROOT / "problems" / "msd.yaml", tmp_path / "broken.yaml"]
+    files[1].write_text("name: broken\nstates: [x]\nplant: [1, 2\n")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False, dashboard_address=None) as cl:
+        rows = {r["problem"]: r for r in run_batch(files, tmp_path / "out", cluster=cl.scheduler_address)}
+    assert rows["msd_yaml"]["verdict"] == "GAS" and rows["msd_yaml"]["sound"] is True
+    assert rows["broken"]["verdict"] == "error"
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())[0]["problem"] == "msd_yaml"
+
+
+def test_batch_unreachable_cluster_is_exit_2(tmp_path):
+    pytest.importorskip("distributed")
+    res = nnsos("batch", str(ROOT / "problems"), "--out", str(tmp_path), "--cluster", "tcp://127.0.0.1:9")
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert res.stderr.strip().splitlines()[-1].startswith("nnsos: error: batch --cluster: cannot reach a Dask scheduler")

@@ -131,3 +131,20 @@ def test_domain_bounded_enclosure_is_never_certified(method):
     (xx,) = Polynomial.variables(1)
     res = run_method(Problem("bounded", loop, method, [1.0 - xx * xx], (np.array([-1.0]), np.array([1.0]))), method)
     assert res.verdict == "not_certified" and "domain_bound" in res.reason
+
+
+def test_bisection_finds_the_threshold_and_stops_on_request():
+    from nnsos.analysis.line_search import bisection
+
+    asked: list[float] = []
+
+    def evaluate(points):
+        asked.extend(points)
+        return [p if p <= 1.3 else None for p in points]  # feasible up to 1.3
+
+    full = bisection(evaluate, 0.5, 1.0, 1e-3, 0.5, workers=2)
+    assert 1.3 - 1e-3 <= full <= 1.3
+    asked.clear()
+    early = bisection(evaluate, 0.5, 1.0, 1e-3, 0.5, workers=1, stop=lambda: len(asked) >= 3)
+    assert len(asked) == 3 and early == max(p for p in asked if p <= 1.3)  # best point found before the stop
+    assert bisection(evaluate, 0.5, 1.0, 1e-3, 0.5, stop=lambda: True) == 0.5  # nothing asked once stopped

@@ -399,3 +399,37 @@ def test_newton_prune_keeps_dense_and_handles_empty() -> None:
     kept = newton_prune(monomials(2, 2), q.exps)
     assert {tuple(r) for r in kept.tolist()} == {(2, 0), (1, 1), (0, 2)}
     assert newton_prune(monomials(2, 2), np.zeros((0, 2), dtype=np.int64)).shape[0] == 0
+
+
+def _newton_reference(basis: np.ndarray, support: np.ndarray) -> np.ndarray:
+    """One LP per row, no shortcuts: ``2 b`` a convex combination of the support points."""
+    from scipy.optimize import linprog
+
+    pts = support.astype(float)
+    a_eq = np.vstack([pts.T, np.ones((1, pts.shape[0]))])
+    keep = [linprog(np.zeros(pts.shape[0]), A_eq=a_eq, b_eq=np.r_[2.0 * b, 1.0], bounds=(0, None),
+                    method="highs").status == 0 for b in basis]
+    return basis[np.array(keep, dtype=bool)]
+
+
+def test_newton_prune_shortcuts_agree_with_one_lp_per_row() -> None:
+    # the fast path decides most rows by membership or a separating hyperplane; it must equal the plain LP test
+    rng = np.random.default_rng(3)
+    for _ in range(120):
+        n = int(rng.integers(1, 5))
+        support = normalize_basis(rng.integers(0, 5, size=(int(rng.integers(1, 12)), n)))
+        basis = monomials(n, 3)
+        assert np.array_equal(newton_prune(basis, support), _newton_reference(basis, support))
+
+
+def test_unique_rows_matches_numpy_and_is_grlex() -> None:
+    from nnsos.poly.polynomial import grlex_order, unique_rows
+
+    rng = np.random.default_rng(5)
+    for top in (1, 3, 40, 2 ** 40):  # packed words of 1, 2, 6 and 41 bits per exponent
+        exps = rng.integers(0, top + 1, size=(300, 9))
+        exps = np.vstack([exps, exps[:50]])  # repeated rows
+        uniq, inverse = unique_rows(exps)
+        assert np.array_equal(uniq[inverse], exps)
+        assert uniq.shape[0] == np.unique(exps, axis=0).shape[0]
+        assert np.array_equal(grlex_order(uniq), np.arange(uniq.shape[0]))

@@ -50,6 +50,10 @@ CASES = [
     (["plant", "colour"], "red", r"plant: unknown entry colour"),
     (["controller", "layers", 1, "activation"], "relu", r"last layer is the affine output layer"),
     (["name"], DELETE, r"missing required entry 'name'"),
+    (["analysis", "reductions"], {"newtn": False}, r"unknown reductions \['newtn'\]"),
+    (["analysis", "reductions"], {"facial": 0}, r"reductions \['facial'\] must be true or false"),
+    (["analysis", "reductions"], ["newton"], r"analysis\.reductions: expected a mapping"),
+    (["analysis", "sequential"], {"time_budget_s": -5}, r"analysis\.sequential\.time_budget_s: expected a positive"),
 ]
 
 
@@ -62,6 +66,14 @@ def test_malformed_entries(path, value, pattern):
 def test_explicit_plant_and_region():
     prob = problem_from_dict(EXPLICIT)
     assert prob.loop.n == 2 and len(prob.region) == 1 and prob.method == "local"
+
+
+def test_reductions_and_time_budget_are_read():
+    data = mutate(mutate(BASE, ["analysis", "reductions"], {"newton": False}), ["analysis", "sequential"],
+                  {"time_budget_s": 30})
+    prob = problem_from_dict(data)
+    assert prob.settings["reductions"] == {"newton": False}
+    assert prob.settings["sequential"]["time_budget_s"] == 30.0
 
 
 @pytest.mark.parametrize("path,value,pattern", [

@@ -4,6 +4,10 @@ Each problem runs in its own worker process (``concurrent.futures``; a handful o
 this machine class runs best, see the project brief), writes its own ``result.json``/report folder, and the
 batch writes ``summary.json`` and ``summary.md`` (one row per problem) next to them. A problem that fails to
 load or run is a row with verdict ``error`` and its one-line message; it never stops the batch.
+
+Across machines, ``cluster`` names a running Dask scheduler (``tcp://host:8786``; the optional extra
+``cluster`` installs ``distributed``): the problems are then submitted to its workers instead, which need nnsos
+installed and the problem files and output folder on a shared path.
 """
 from __future__ import annotations
 
@@ -48,11 +52,30 @@ def _one(path: Path, out_root: Path, method: str | None, solver: str) -> dict:
     return row
 
 
+def _on_cluster(address: str, files: list[Path], out_root: Path, method: str | None, solver: str) -> list[dict]:
+    """Run :func:`_one` for every file on the Dask scheduler at ``address``."""
+    try:
+        from distributed import Client
+    except ImportError as exc:
+        raise InputError("batch --cluster needs Dask's distributed package: pip install 'nnsos[cluster]'") from exc
+    try:
+        client = Client(address, timeout=10)
+    except (OSError, TimeoutError) as exc:
+        raise InputError(f"batch --cluster: cannot reach a Dask scheduler at {address!r} ({exc})") from exc
+    with client:
+        futures = client.map(_one, files, [out_root] * len(files), [method] * len(files), [solver] * len(files),
+                             pure=False)
+        return client.gather(futures)
+
+
 def run_batch(files: list[Path], out_root: Path, workers: int = 2, method: str | None = None,
-              solver: str = "clarabel") -> list[dict]:
-    """Verify every file (``workers`` processes) and write ``summary.json`` and ``summary.md`` in ``out_root``."""
+              solver: str = "clarabel", cluster: str | None = None) -> list[dict]:
+    """Verify every file (``workers`` local processes, or the Dask scheduler at ``cluster``) and write
+    ``summary.json`` and ``summary.md`` in ``out_root``."""
     out_root.mkdir(parents=True, exist_ok=True)
-    if workers > 1 and len(files) > 1:
+    if cluster:
+        rows = _on_cluster(cluster, files, out_root, method, solver)
+    elif workers > 1 and len(files) > 1:
         with ProcessPoolExecutor(max_workers=workers) as pool:
             rows = list(pool.map(_one, files, [out_root] * len(files), [method] * len(files), [solver] * len(files)))
     else:

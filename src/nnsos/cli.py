@@ -158,19 +158,60 @@ def check(result_file: Path = typer.Argument(..., help="result.json written by v
 def batch(spec: str = typer.Argument(..., help="a folder of problem YAML files, or a glob pattern"),
           out: Path = typer.Option(Path("results/batch"), help="output folder (one subfolder per problem)"),
           workers: int = typer.Option(2, help="local worker processes"), method: Optional[str] = METHOD,
-          solver: str = SOLVER, debug: bool = DEBUG) -> None:
-    """Verify many problem files on a local process pool; writes summary.json and summary.md."""
+          solver: str = SOLVER,
+          cluster: Optional[str] = typer.Option(None, help="Dask scheduler address (tcp://host:8786) instead of local processes"),
+          debug: bool = DEBUG) -> None:
+    """Verify many problem files on a local process pool (or a Dask cluster); writes summary.json and summary.md."""
     from nnsos.batch import problem_files, run_batch
 
     files = problem_files(spec)
     if workers < 1:
         raise NNSOSError(f"--workers must be at least 1, got {workers}")
-    console.print(f"[bold]nnsos batch[/bold]: {len(files)} problem files, {workers} workers")
-    rows = run_batch(files, out, workers, method, solver)
+    where = f"Dask scheduler {cluster}" if cluster else f"{workers} workers"
+    console.print(f"[bold]nnsos batch[/bold]: {len(files)} problem files, {where}")
+    rows = run_batch(files, out, workers, method, solver, cluster)
     for r in rows:
         console.print(f"  {r['problem']:24s} {r['verdict']:14s} {r['total_s']:7.2f}s  {r['reason'][:70]}")
     console.print(f"  wrote {out / 'summary.json'}, {out / 'summary.md'}")
     raise typer.Exit(0 if all(r["verdict"] in ("GAS", "LAS") for r in rows) else 1)
+
+
+def _networks(spec: str) -> tuple[tuple[int, ...], ...]:
+    """``"2x5,3x8"`` (layers x width) or ``"16-8"`` (widths) -> hidden layer widths per network."""
+    out = []
+    for item in (s.strip() for s in spec.split(",") if s.strip()):
+        try:
+            if "x" in item:
+                layers, width = (int(v) for v in item.split("x"))
+                widths = (width,) * layers
+            else:
+                widths = tuple(int(v) for v in item.split("-"))
+        except ValueError:
+            raise NNSOSError(f"--networks: expected items like 2x16 or 16-8, got {item!r}") from None
+        if not widths or min(widths) < 1:
+            raise NNSOSError(f"--networks: every layer needs at least one neuron, got {item!r}")
+        out.append(widths)
+    return tuple(out)
+
+
+@app.command()
+@_reported
+def bench(suites: str = typer.Option("build,scaling,reductions", help="comma-separated: build, scaling, reductions"),
+          out: Path = typer.Option(Path("results/bench"), help="output folder for bench.json and bench.md"),
+          networks: str = typer.Option("2x5,2x10,2x16,2x32,3x8", help="scaling networks (layers x width)"),
+          budget: float = typer.Option(420.0, help="Algorithm 1 wall-clock budget per network, seconds"),
+          debug: bool = DEBUG) -> None:
+    """Benchmarks: build time against SumOfSquares.py, scaling with network size, reductions on/off."""
+    from nnsos.bench.suite import check_suites, run_suite
+
+    if budget <= 0:
+        raise NNSOSError(f"--budget must be positive, got {budget}")
+    names = tuple(s.strip() for s in suites.split(",") if s.strip())
+    check_suites(names)
+    nets = _networks(networks)
+    console.print(f"[bold]nnsos bench[/bold]: {', '.join(names)}")
+    run_suite(names, out, budget, nets, progress=lambda line: console.print(f"  {line}"))
+    console.print(f"  wrote {out / 'bench.json'}, {out / 'bench.md'}")
 
 
 def main() -> None:

@@ -12,6 +12,7 @@ import numpy as np
 
 from nnsos.analysis.global_stability import GlobalOptions, verify_global
 from nnsos.analysis.local_two_step import LocalOptions, verify_local
+from nnsos.analysis.reductions import Reductions
 from nnsos.analysis.result import AnalysisResult
 from nnsos.analysis.sequential import SequentialOptions, verify_sequential
 from nnsos.errors import InputError
@@ -74,19 +75,23 @@ def run_method(problem: Problem, method: str | None = None, solver: str = "clara
         return AnalysisResult("not_certified", f"activations {bounded} are enclosed only on a bounded domain "
                               "(domain_bound); certificates cannot use such enclosures yet", method, solver, "none",
                               {"sound": False, "residual_max": None, "gram_min_eig": None, "simulation_violations": None})
-    sets = build_loop_sets(problem.loop, **problem.settings.get("model", {}))
+    reductions = Reductions.from_settings(problem.settings.get("reductions"))
+    solver_options = {**reductions.solver_kwargs(), **(solver_options or {})}
+    sets = build_loop_sets(problem.loop, eliminate=reductions.eliminate, **problem.settings.get("model", {}))
     overrides = dict(problem.settings.get("global" if method == "global" else "local", {}))
     if method == "global":
-        opts = GlobalOptions(**overrides)
-        return verify_global(sets, opts, solver, solver_options)
-    if method == "sequential":
-        sopts = SequentialOptions(box=problem.box, **dict(problem.settings.get("sequential", {})))
-        return verify_sequential(sets, sopts, solver, solver_options, progress or (lambda s: None))
-    if not problem.region:
+        result = verify_global(sets, GlobalOptions(**overrides), solver, solver_options)
+    elif method == "sequential":
+        sopts = SequentialOptions(box=problem.box, reductions=reductions, **dict(problem.settings.get("sequential", {})))
+        result = verify_sequential(sets, sopts, solver, solver_options, progress or (lambda s: None))
+    elif not problem.region:
         raise InputError(f"method {method!r} needs a region Q (problem entry 'analysis.region')")
-    opts = LocalOptions(q=list(problem.region), box=problem.box, **overrides)
-    return verify_local(sets, opts, solver, solver_options, sdp_only=(method == "local-sdp-only"),
-                        reduced=(method == "reduced"))
+    else:
+        opts = LocalOptions(q=list(problem.region), box=problem.box, reductions=reductions, **overrides)
+        result = verify_local(sets, opts, solver, solver_options, sdp_only=(method == "local-sdp-only"),
+                              reduced=(method == "reduced"))
+    result.extra["reductions"] = reductions.to_dict()
+    return result
 
 
 def region_area(problem: Problem, result: AnalysisResult, grid: int = 400) -> float | None:

@@ -37,11 +37,13 @@ class Evaluator(Generic[T]):
 
 
 def bisection(evaluate: Callable[[list[float]], list[T | None]], lo: float, width: float, rel_tol: float,
-              best: T | None, workers: int = 1, report: Callable[[float, bool], None] = lambda a, ok: None) -> T | None:
+              best: T | None, workers: int = 1, report: Callable[[float, bool], None] = lambda a, ok: None,
+              stop: Callable[[], bool] = lambda: False) -> T | None:
     """Largest feasible point of ``[lo, lo + width]`` by bisection, ``lo`` known feasible (its result ``best``).
 
     Tries ``lo + width`` first, then halves the interval until its width is below ``rel_tol * lo``.
     ``evaluate`` answers a list of points (``None`` = infeasible); ``workers`` points are asked at a time.
+    ``stop`` (a time budget) ends the search early with the best point found so far.
     """
     known: dict[float, T | None] = {}
 
@@ -60,11 +62,13 @@ def bisection(evaluate: Callable[[list[float]], list[T | None]], lo: float, widt
                 report(p, res is not None)
         return known[point]
 
+    if stop():
+        return best
     hi = lo + width
     step = ask(hi, lo)
     if step is not None:
         return step
-    while (hi - lo) > rel_tol * max(lo, 1e-12):
+    while (hi - lo) > rel_tol * max(lo, 1e-12) and not stop():
         mid = 0.5 * (lo + hi)
         step = ask(mid, lo)
         if step is not None:

@@ -20,14 +20,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from nnsos.analysis.multipliers import accumulate, free_times, identity_degree, sos_times
+from nnsos.analysis.multipliers import accumulate, free_times, identity_degree, remainder_basis, sos_times
+from nnsos.analysis.reductions import Reductions
 from nnsos.analysis.result import AnalysisResult, decide
 from nnsos.check.certificate import CertificateReport, check_certificate
 from nnsos.check.simulation import check_trajectories, sample_region
 from nnsos.analysis.reduced import reduced_lyapunov
 from nnsos.models.semialgebraic import LoopSets, SuccessorSets, with_successor
 from nnsos.poly.affine import AffinePoly
-from nnsos.poly.basis import monomials, newton_prune
+from nnsos.poly.basis import monomials
 from nnsos.poly.polynomial import Polynomial
 from nnsos.sos.program import SOSProgram
 from nnsos.sos.solution import SOSSolution
@@ -61,6 +62,7 @@ class LocalOptions:
     bisection_steps: int = 30
     max_factors: int = 2
     seed: int = 0
+    reductions: Reductions = field(default_factory=Reductions)
 
 
 def _embed_state(p: Polynomial, nz: int) -> Polynomial:
@@ -69,11 +71,6 @@ def _embed_state(p: Polynomial, nz: int) -> Polynomial:
 
 def _ineq_terms(prog: SOSProgram, g: list[Polynomial], target: int, prefix: str) -> list[AffinePoly | None]:
     return [sos_times(prog, gi, target, no_constant=False, name=f"{prefix}{i}") for i, gi in enumerate(g)]
-
-
-def remainder_basis(identity: AffinePoly, nvars: int, target: int, low: int) -> np.ndarray:
-    """Monomials of degree ``low..target/2`` pruned to half the identity's Newton polytope."""
-    return newton_prune(monomials(nvars, target // 2, low), identity.exps)
 
 
 def _lyapunov(prog: SOSProgram, sets: LoopSets, opts: LocalOptions, succ: SuccessorSets | None
@@ -110,7 +107,7 @@ def build_local_sdp(sets: LoopSets, opts: LocalOptions, reduced: bool = False) -
     terms += [sos_times(prog, qi, target, name=f"sigma_q{i}") for i, qi in enumerate(qs)]
     terms += [free_times(prog, hk, target, min_degree=2, name=f"p_h{k}") for k, hk in enumerate(h)]
     identity = lhs - accumulate(terms, prog)
-    prog.add_sos(identity, remainder_basis(identity, nv, target, 1), "decrease")
+    prog.add_sos(identity, remainder_basis(identity, nv, target, 1, opts.reductions.newton), "decrease")
     return prog, v
 
 
@@ -147,7 +144,7 @@ def build_sublevel_sdp(sets: LoopSets, opts: LocalOptions, vpoly: Polynomial, ga
         terms = _ineq_terms(prog, g, target, f"sigmaQ_g{i}_")
         terms += [free_times(prog, hk, target, name=f"pQ_h{i}_{k}") for k, hk in enumerate(h)]
         identity = sq - slack - accumulate(terms, prog)
-        prog.add_sos(identity, remainder_basis(identity, nv, target, 0), f"sublevel{i}")
+        prog.add_sos(identity, remainder_basis(identity, nv, target, 0, opts.reductions.newton), f"sublevel{i}")
     if gam is not None:
         prog.maximize(gam)
     return prog, gam

@@ -18,7 +18,7 @@ from typing import Sequence
 import numpy as np
 
 from nnsos.poly.affine import AffinePoly
-from nnsos.poly.basis import monomials
+from nnsos.poly.basis import monomials, newton_prune
 from nnsos.poly.polynomial import Polynomial
 from nnsos.sos.program import SOSProgram
 
@@ -79,13 +79,16 @@ def identity_degree(*polys: Polynomial | AffinePoly) -> int:
     return int(deg + (deg % 2))
 
 
+def remainder_basis(identity: AffinePoly, nvars: int, target: int, low: int = 0, newton: bool = True) -> np.ndarray:
+    """Monomials of degree ``low..target/2`` of a remainder, pruned to half the identity's Newton polytope
+    unless ``newton`` is off (reduction ``newton``)."""
+    basis = monomials(nvars, target // 2, low)
+    return newton_prune(basis, identity.exps) if newton else basis
+
+
 def accumulate(terms: Sequence[AffinePoly | None], prog: SOSProgram) -> AffinePoly:
-    """Sum of the non-``None`` terms (zero if none)."""
-    out = zero_expr(prog)
-    for t in terms:
-        if t is not None:
-            out = out + t
-    return out
+    """Sum of the non-``None`` terms (zero if none), as one flat sum."""
+    return AffinePoly.sum([zero_expr(prog)] + [t for t in terms if t is not None])
 
 
 def lyapunov_basis(nvars: int, n_state: int, degree: int) -> np.ndarray:

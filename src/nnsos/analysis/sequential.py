@@ -19,6 +19,7 @@ import numpy as np
 import scipy.linalg as la
 
 from nnsos.analysis.line_search import Evaluator, bisection
+from nnsos.analysis.reductions import Reductions
 from nnsos.analysis.result import AnalysisResult, decide
 from nnsos.analysis.sequential_sdp import FAMILIES, SequentialSDP, box_moments, build_sequential_sdp
 from nnsos.check.certificate import CertificateReport, check_certificate
@@ -36,6 +37,7 @@ class SequentialOptions:
     delta_alpha: float = 1.0
     rel_tol: float = 1e-3
     max_iter: int = 15
+    time_budget_s: float | None = None
     lyapunov_degree: int = 2
     sigma_q: str = "quadratic"
     eq_degree: int = 0
@@ -43,6 +45,7 @@ class SequentialOptions:
     grow: bool = False
     families: tuple[str, ...] = FAMILIES
     box: tuple[np.ndarray, np.ndarray] | None = None
+    reductions: Reductions = field(default_factory=Reductions)
     samples: int = 10_000
     steps: int = 30
     seed: int = 0
@@ -83,7 +86,7 @@ def _attempt(sets: LoopSets, opts: SequentialOptions, kind: str, solver: str, so
              alpha: float) -> tuple[Step | None, str]:
     """Build and solve one SDP; a :class:`Step` only if the certificate check proves it (runs in workers)."""
     sdp = build_sequential_sdp(sets, alpha, opts.lyapunov_degree, sigma_q_kind=opts.sigma_q, eq_degree=opts.eq_degree,
-                               families=frozenset(opts.families), **kw)
+                               families=frozenset(opts.families), reductions=opts.reductions, **kw)
     sol = sdp.program.solve(solver, **sopts)
     key = sol.status.value
     rep = check_certificate(sdp.program, sol.x) if sol.ok else None
@@ -99,6 +102,12 @@ class _Runner:
                  pool: Evaluator, progress: ProgressFn) -> None:
         self.sets, self.opts, self.solver, self.sopts = sets, opts, solver, sopts
         self.trace, self.pool, self.progress = trace, pool, progress
+        budget = opts.time_budget_s
+        self.deadline = None if budget is None else time.perf_counter() + budget
+
+    def expired(self) -> bool:
+        """The time budget is spent (never, without one)."""
+        return self.deadline is not None and time.perf_counter() > self.deadline
 
     def many(self, kind: str, kw: dict, alphas: list[float]) -> list[Step | None]:
         out = self.pool.map(partial(_attempt, self.sets, self.opts, kind, self.solver, self.sopts, kw), alphas)
@@ -123,7 +132,7 @@ class _Runner:
         j_now = float(box_moments(current.exps, lo, hi, n) @ current.coefs)
         sdp = build_sequential_sdp(self.sets, step.alpha, self.opts.lyapunov_degree, sigma_q_kind=self.opts.sigma_q,
                                    eq_degree=self.opts.eq_degree, grow=(box, None), families=frozenset(self.opts.families),
-                                   **kw)
+                                   reductions=self.opts.reductions, **kw)
         sol = sdp.program.solve(self.solver, **self.sopts)
         self.trace.sdps += 1
         if not sol.ok:
@@ -140,7 +149,7 @@ class _Runner:
     def search(self, kind: str, kw: dict, lo: float, best: Step | None, label: str) -> Step | None:
         report = lambda a, ok: self.progress(f"{label}: alpha {a:.5g} {'feasible' if ok else 'infeasible'}")  # noqa: E731
         return bisection(partial(self.many, kind, kw), lo, self.opts.delta_alpha, self.opts.rel_tol, best,
-                         self.pool.workers, report)
+                         self.pool.workers, report, self.expired)
 
 
 def initial_sigma_q(sets: LoopSets) -> tuple[Polynomial | None, str]:
@@ -188,8 +197,10 @@ def _iterate(run: _Runner, sq: Polynomial, opts: SequentialOptions, trace: Trace
         step_a = run.search("A", {"sigma_q": best.sigma_q()}, alpha_b, best, f"iter {it} A")
         kw_b = {"fixed": (step_a.value(step_a.sdp.m_V), step_a.value(step_a.sdp.m_Q)),
                 "previous": (step_a.sigma_q(), step_a.alpha)}
-        step_b = run.search("B", kw_b, step_a.alpha, None, f"iter {it} B")
-        if step_b is None:  # B at exactly alpha^A is feasible in exact arithmetic (sigma_q = sigma_q^A)
+        out_of_time = run.expired()
+        step_b = None if out_of_time else run.search("B", kw_b, step_a.alpha, None, f"iter {it} B")
+        out_of_time = run.expired()
+        if step_b is None and not out_of_time:  # B at exactly alpha^A is feasible in exact arithmetic (sigma_q = sigma_q^A)
             step_b = run.one("B", kw_b, step_a.alpha)
         if step_b is not None and opts.grow and opts.box is not None:
             step_b = run.grow(kw_b, step_b)
@@ -203,6 +214,9 @@ def _iterate(run: _Runner, sq: Polynomial, opts: SequentialOptions, trace: Trace
                  f"{trace.sdps} SDPs, {rec['elapsed_s']:.1f}s")
         change = (new.alpha - alpha_b) / max(alpha_b, 1e-12)
         best, alpha_b = new, new.alpha
+        if out_of_time:
+            return best, trace, (f"{len(trace.iterations)} iterations, {trace.sdps} SDPs; stopped by the time budget "
+                                 f"({opts.time_budget_s:g} s) before convergence")
         if step_b is None or change < opts.rel_tol:
             break
     return best, trace, f"{len(trace.iterations)} iterations, {trace.sdps} SDPs"

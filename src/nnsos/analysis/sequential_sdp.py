@@ -27,10 +27,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nnsos.analysis.multipliers import accumulate, free_times, identity_degree, sos_times
+from nnsos.analysis.multipliers import accumulate, free_times, identity_degree, remainder_basis, sos_times
+from nnsos.analysis.reductions import Reductions
 from nnsos.models.semialgebraic import LoopSets
 from nnsos.poly.affine import AffinePoly
-from nnsos.poly.basis import monomials, newton_prune
+from nnsos.poly.basis import monomials
 from nnsos.poly.polynomial import Polynomial
 from nnsos.sos.program import SOSProgram
 
@@ -65,9 +66,9 @@ def sigma_q_basis(nz: int, n: int, kind: str) -> np.ndarray:
     raise ValueError(f"sigma_q basis: expected 'quadratic', 'quartic' or 'quartic_sparse', got {kind!r}")
 
 
-def _remainder(prog: SOSProgram, identity: AffinePoly, target: int, name: str) -> None:
+def _remainder(prog: SOSProgram, identity: AffinePoly, name: str, reductions: Reductions) -> None:
     """Remainder SOS block on the monomials of half the identity's Newton polytope."""
-    basis = newton_prune(monomials(prog.nvars, target // 2, 0), identity.exps)
+    basis = remainder_basis(identity, prog.nvars, identity_degree(identity), 0, reductions.newton)
     prog.add_sos(identity, basis, name)
 
 
@@ -75,7 +76,8 @@ def build_sequential_sdp(sets: LoopSets, alpha: float, lyapunov_degree: int, *, 
                          fixed: tuple[Polynomial, Polynomial] | None = None, sigma_q_kind: str = "quadratic",
                          previous: tuple[Polynomial, float] | None = None, eq_degree: int = 0,
                          grow: tuple[tuple[np.ndarray, np.ndarray], float | None] | None = None,
-                         families: frozenset[str] = frozenset(FAMILIES)) -> SequentialSDP:
+                         families: frozenset[str] = frozenset(FAMILIES),
+                         reductions: Reductions = Reductions()) -> SequentialSDP:
     """Problem A (``sigma_q`` given, ``fixed`` None) or problem B (``fixed = (m_V, m_Q)``, ``previous =
     (sigma_q^A, alpha^A)``) at level ``alpha``.
 
@@ -84,11 +86,13 @@ def build_sequential_sdp(sets: LoopSets, alpha: float, lyapunov_degree: int, *, 
     ``x dlambda`` monomials to it. ``families`` selects the multiplier families of :data:`FAMILIES`.
     ``grow = (box, bound)`` (problem B only) makes B pick a ``sigma_q`` that
     grows the set: minimise ``int_box sigma_q`` (``bound`` None) or require ``int_box sigma_q <= bound``.
+    ``reductions`` switches Newton pruning and state-only multipliers (:mod:`nnsos.analysis.reductions`).
     """
     nz, n = sets.nz, sets.n
     prog = SOSProgram(nz, list(sets.names))
     zv = Polynomial.variables(nz)
     state = range(n)
+    mult = state if reductions.state_multipliers else range(nz)  # variables of the g/h multipliers
     v, _ = prog.sos_poly(monomials(nz, lyapunov_degree // 2, 1, state), "V")
     subs = list(sets.xplus) + zv[n:]
     if sigma_q is None:
@@ -111,21 +115,21 @@ def build_sequential_sdp(sets: LoopSets, alpha: float, lyapunov_degree: int, *, 
     target = max(identity_degree(lhs), identity_degree(dq))
     terms = [dq]
     if "sos_times_g" in families:
-        terms += [sos_times(prog, gi, target, state, name=f"sigma_g{i}") for i, gi in enumerate(sets.g)]
-    terms += [free_times(prog, hk, min(target, hk.degree + eq_degree), state, name=f"p_h{k}") for k, hk in enumerate(sets.h)]
+        terms += [sos_times(prog, gi, target, mult, name=f"sigma_g{i}") for i, gi in enumerate(sets.g)]
+    terms += [free_times(prog, hk, min(target, hk.degree + eq_degree), mult, name=f"p_h{k}") for k, hk in enumerate(sets.h)]
     dec = lhs - accumulate(terms, prog)
-    _remainder(prog, dec, identity_degree(dec), "decrease")
+    _remainder(prog, dec, "decrease", reductions)
     bar_lhs = q_next - (m_q * q if fixed is None else q * m_q)
     tb = identity_degree(bar_lhs)
-    bterms = [sos_times(prog, gi, tb, state, no_constant=False, name=f"mu_g{i}") for i, gi in enumerate(sets.g)]
-    bterms += [free_times(prog, hk, min(tb, hk.degree + eq_degree), state, name=f"r_h{k}") for k, hk in enumerate(sets.h)]
+    bterms = [sos_times(prog, gi, tb, mult, no_constant=False, name=f"mu_g{i}") for i, gi in enumerate(sets.g)]
+    bterms += [free_times(prog, hk, min(tb, hk.degree + eq_degree), mult, name=f"r_h{k}") for k, hk in enumerate(sets.h)]
     bar = bar_lhs - accumulate(bterms, prog)
-    _remainder(prog, bar, identity_degree(bar), "invariance")
+    _remainder(prog, bar, "invariance", reductions)
     if previous is not None:
         sq_a, alpha_a = previous
         # the multiplier of alpha^A - sigma_q^A must vanish at 0 (the identity is 0 there): x^T C x
         contain = sq_a - sq - sos_times(prog, alpha_a - sq_a, sq_a.degree + 2, state, name="c_B")
-        _remainder(prog, contain, identity_degree(contain), "containment")
+        _remainder(prog, contain, "containment", reductions)
     if grow is not None and sigma_q is None:
         (lo, hi), bound = grow
         integral = sq.functional(sq.exps, box_moments(sq.exps, lo, hi, n))

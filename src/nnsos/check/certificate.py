@@ -25,7 +25,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from nnsos.poly.basis import contains_rows, gram_support
-from nnsos.poly.polynomial import Polynomial
+from nnsos.poly.polynomial import Polynomial, unique_rows
 from nnsos.sos.program import SOSProgram, smat
 
 EPS = float(np.finfo(float).eps)
@@ -217,8 +217,7 @@ def _coefs_on(poly: Polynomial, exps: np.ndarray) -> np.ndarray:
     if poly.nterms == 0 or exps.shape[0] == 0:
         return out
     both = np.vstack([poly.exps, exps])
-    _, inv = np.unique(both, axis=0, return_inverse=True)
-    inv = inv.ravel()
+    inv = unique_rows(both)[1]
     pos = {int(k): i for i, k in enumerate(inv[: poly.nterms])}
     for j, k in enumerate(inv[poly.nterms:]):
         i = pos.get(int(k))

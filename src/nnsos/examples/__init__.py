@@ -41,14 +41,15 @@ def _sat_lqr() -> Problem:
 
 
 def mpc_problem(epochs: int = 2000, samples_grid: int = 250, sequential: dict | None = None,
-                roa_grid: int = 200) -> Problem:
+                roa_grid: int = 200, hidden: tuple[int, ...] = (5, 5)) -> Problem:
     """The paper's MPC imitation (section "MPC Imitation"): tube MPC, data, training (all cached), then Algorithm 1
-    with the two-step method for comparison; ``epochs``/``samples_grid`` give the reduced CI variant."""
+    with the two-step method for comparison; ``epochs``/``samples_grid`` give the reduced CI variant and
+    ``hidden`` other network sizes (the scaling benchmark)."""
     from nnsos.check.simulation import empirical_roa
     from nnsos.examples import mpc
     from nnsos.poly.polynomial import Polynomial
 
-    net = mpc.build_mpc_network(epochs=epochs, samples_grid=samples_grid)
+    net = mpc.build_mpc_network(epochs=epochs, samples_grid=samples_grid, hidden=tuple(hidden))
     meta = net["meta"]
     loop = mpc.mpc_loop(net)
     box = (np.array([-4.0, -2.0]), np.array([4.0, 2.0]))
@@ -72,7 +73,8 @@ def mpc_problem(epochs: int = 2000, samples_grid: int = 250, sequential: dict | 
                 "paper": {"iterations": 7, "alpha_B": 2.84, "note": "the paper's own trained network"}}
 
     seq = {"sigma_q": "quartic_sparse", **(sequential or {})}
-    return Problem("mpc", loop, "sequential", region=[q], box=box,
+    name = "mpc" if tuple(hidden) == (5, 5) else "mpc_" + "x".join(str(h) for h in hidden)
+    return Problem(name, loop, "sequential", region=[q], box=box,
                    settings={"sequential": seq, "local": {"lyapunov_degree": 2, "multiplier_degree": 4}},
                    compare=("local",), postprocess=post,
                    curves=[(np.asarray(meta["feasible_polygon"]), "MPC feasible set")])

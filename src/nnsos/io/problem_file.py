@@ -17,6 +17,7 @@ from nnsos.errors import InputError, NNSOSError
 from nnsos.io.documents import load_document
 from nnsos.models.activations import make_activation
 from nnsos.models.builders import backward_euler_loop, feedforward_loop, ren_loop
+from nnsos.analysis.reductions import Reductions
 from nnsos.models.networks import FeedForward, Layer
 from nnsos.poly.polynomial import Polynomial
 from nnsos.problem import METHODS, Problem
@@ -26,10 +27,10 @@ PLANT_KEYS = {"type", "dynamics", "input_saturation", "saturation_form", "ts", "
 CONTROLLER_KEYS = {"layers", "file", "csv_dir", "state_dict", "architecture", "activation", "type", "matrices",
                    "activations"}
 ANALYSIS_KEYS = {"method", "lyapunov_degree", "products", "samples", "steps", "region", "box", "multiplier_degree",
-                 "sublevel", "bisection_steps", "seed", "sequential"}
+                 "sublevel", "bisection_steps", "seed", "sequential", "reductions"}
 SEQUENTIAL_KEYS = {"alpha0": float, "delta_alpha": float, "rel_tol": float, "max_iter": int, "lyapunov_degree": int,
                    "sigma_q": str, "eq_degree": int, "workers": int, "samples": int, "steps": int, "seed": int,
-                   "grow": bool, "families": list}
+                   "grow": bool, "families": list, "time_budget_s": float}
 _EXPR_OK = re.compile(r"^[\w\s.+\-*/^()]*$")
 _TOKEN = re.compile(r"\d+\.?\d*(?:[eE][+-]?\d+)?|\.\d+(?:[eE][+-]?\d+)?|[^\W\d]\w*|\*\*|[-+*/^()]")
 MAX_DEGREE = 100  # of any expression in a problem file
@@ -326,7 +327,12 @@ def _with_analysis(name: str, description: str, loop, spec: Any, states: list[st
     if "lyapunov_degree" in spec and spec["lyapunov_degree"] % 2:
         raise InputError(f"analysis.lyapunov_degree: expected an even degree, got {spec['lyapunov_degree']}")
     seq = _sequential_settings(spec.get("sequential", {}) or {})
-    return Problem(name, loop, method, region, box, {"global": glob, "local": local, "sequential": seq}, str(description))
+    reductions = spec.get("reductions", {}) or {}
+    if not isinstance(reductions, dict):
+        raise InputError(f"analysis.reductions: expected a mapping of reduction names to true/false, got {reductions!r:.80}")
+    Reductions.from_settings(reductions)  # validated here, so that a bad name fails at load time
+    settings = {"global": glob, "local": local, "sequential": seq, "reductions": dict(reductions)}
+    return Problem(name, loop, method, region, box, settings, str(description))
 
 
 def _sequential_settings(spec: Any) -> dict:

@@ -111,7 +111,7 @@ class LoopSets:
         return out
 
 
-def build_loop_sets(loop: NeuralLoop, redundant: bool = True, normalize: bool = False) -> LoopSets:
+def build_loop_sets(loop: NeuralLoop, redundant: bool = True, normalize: bool = False, eliminate: bool = True) -> LoopSets:
     """Build :class:`LoopSets`: eliminate identity neurons, shift to the equilibrium, collect ``g`` and ``h``.
 
     Parameters
@@ -125,11 +125,14 @@ def build_loop_sets(loop: NeuralLoop, redundant: bool = True, normalize: bool = 
         that the multipliers of one identity have comparable magnitudes. Off by default: on the MPC example it
         changed neither the certified area nor the solver statuses and cost 15 % more time
         (``bench/mpc_variants.py``).
+    eliminate
+        Substitute identity neurons out (default); ``False`` keeps them as lifting variables with their
+        equality ``w = v`` (the reduction ``eliminate`` of :mod:`nnsos.analysis.reductions` switched off).
     """
     w0 = loop.check_equilibrium()
     w0 = np.where(np.abs(w0) <= SNAP_TOL, 0.0, w0)
     n, n_w = loop.n, loop.n_w
-    ident = np.array([a.is_identity for a in loop.activations], dtype=bool)
+    ident = np.array([a.is_identity and eliminate for a in loop.activations], dtype=bool)
     kept = np.flatnonzero(~ident)
     elim = np.flatnonzero(ident)
     v0 = loop.C @ np.zeros(n) + loop.D @ w0 + loop.b

@@ -19,7 +19,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from nnsos.errors import PolynomialInvariantError
-from nnsos.poly.polynomial import Polynomial, grlex_order, monomial_images
+from nnsos.poly.polynomial import Polynomial, monomial_images, unique_rows
 
 GramProvider = Callable[[int], np.ndarray]
 
@@ -155,16 +155,13 @@ def _combine(exps: np.ndarray, a: sp.csr_matrix, b: np.ndarray) -> tuple[np.ndar
     m, n = exps.shape
     if m == 0:
         return exps, a, b
-    uniq, inverse = np.unique(exps, axis=0, return_inverse=True)
-    inverse = inverse.ravel()
+    uniq, inverse = unique_rows(exps)
     sel = sp.csr_matrix((np.ones(m), (inverse, np.arange(m))), shape=(uniq.shape[0], m))
     a2 = (sel @ a).tocsr()
     a2.eliminate_zeros()
     b2 = sel @ b
     keep = (np.diff(a2.indptr) > 0) | (b2 != 0)
-    uniq, a2, b2 = uniq[keep], a2[keep], b2[keep]
-    order = grlex_order(uniq)
-    return uniq[order], a2[order], b2[order]
+    return uniq[keep], a2[keep], b2[keep]
 
 
 class AffinePoly:
@@ -221,14 +218,22 @@ class AffinePoly:
         return a
 
     def __add__(self, other: "AffinePoly | Polynomial | float") -> "AffinePoly":
-        other = self._coerce(other)
-        if other.nvars != self.nvars:
-            raise PolynomialInvariantError(f"cannot add affine polynomials in {self.nvars} and {other.nvars} variables")
-        ndec = max(self.ndec, other.ndec)
-        e, a, b = _combine(np.vstack([self.exps, other.exps]),
-                           sp.vstack([self._with_cols(ndec), other._with_cols(ndec)]).tocsr(),
-                           np.concatenate([self.b, other.b]))
-        return AffinePoly(e, a, b, SumExpr((self.expr, other.expr)))
+        return AffinePoly.sum([self, self._coerce(other)])
+
+    @staticmethod
+    def sum(terms: "list[AffinePoly]") -> "AffinePoly":
+        """The sum of several affine polynomials in one coefficient merge, as one flat expression node (a long
+        sum stays one level deep, so its expression tree can be pickled and walked without deep recursion)."""
+        if not terms:
+            raise PolynomialInvariantError("AffinePoly.sum needs at least one term")
+        nvars = terms[0].nvars
+        if any(t.nvars != nvars for t in terms):
+            raise PolynomialInvariantError(f"cannot add affine polynomials in {sorted({t.nvars for t in terms})} variables")
+        ndec = max(t.ndec for t in terms)
+        e, a, b = _combine(np.vstack([t.exps for t in terms]), sp.vstack([t._with_cols(ndec) for t in terms]).tocsr(),
+                           np.concatenate([t.b for t in terms]))
+        children = tuple(c for t in terms for c in (t.expr.terms if isinstance(t.expr, SumExpr) else (t.expr,)))
+        return AffinePoly(e, a, b, SumExpr(children))
 
     __radd__ = __add__
 
@@ -279,8 +284,8 @@ class AffinePoly:
         rows = np.concatenate([np.full(img.nterms, i) for i, img in enumerate(images)]) if images else np.zeros(0, int)
         exps = np.vstack([img.exps for img in images]) if images else np.zeros((0, m), dtype=np.int64)
         coefs = np.concatenate([img.coefs for img in images]) if images else np.zeros(0)
-        uniq, inverse = np.unique(exps, axis=0, return_inverse=True)
-        mat = sp.csr_matrix((coefs, (inverse.ravel(), rows)), shape=(uniq.shape[0], self.exps.shape[0]))
+        uniq, inverse = unique_rows(exps)
+        mat = sp.csr_matrix((coefs, (inverse, rows)), shape=(uniq.shape[0], self.exps.shape[0]))
         e, a, b = _combine(uniq, (mat @ self.A).tocsr(), mat @ self.b)
         return AffinePoly(e, a, b, ComposeExpr(self.expr, tuple(subs)))
 

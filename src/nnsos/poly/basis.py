@@ -12,7 +12,7 @@ import numpy as np
 from scipy.optimize import linprog
 
 from nnsos.errors import PolynomialInvariantError
-from nnsos.poly.polynomial import grlex_order
+from nnsos.poly.polynomial import unique_rows
 
 
 def normalize_basis(exps: np.ndarray) -> np.ndarray:
@@ -20,8 +20,7 @@ def normalize_basis(exps: np.ndarray) -> np.ndarray:
     exps = np.asarray(exps, dtype=np.int64)
     if exps.shape[0] == 0:
         return exps
-    uniq = np.unique(exps, axis=0)
-    return uniq[grlex_order(uniq)]
+    return unique_rows(exps)[0]
 
 
 def monomials(nvars: int, max_degree: int, min_degree: int = 0, variables: Sequence[int] | None = None) -> np.ndarray:
@@ -74,8 +73,7 @@ def contains_rows(haystack: np.ndarray, needles: np.ndarray) -> np.ndarray:
     if haystack.shape[0] == 0:
         return np.zeros(needles.shape[0], dtype=bool)
     both = np.vstack([haystack, needles])
-    _, inverse = np.unique(both, axis=0, return_inverse=True)
-    inverse = inverse.ravel()
+    inverse = unique_rows(both)[1]
     return np.isin(inverse[haystack.shape[0]:], inverse[:haystack.shape[0]])
 
 
@@ -101,15 +99,26 @@ def newton_prune(basis: np.ndarray, support: np.ndarray) -> np.ndarray:
 
 
 def _newton_prune(basis: np.ndarray, support: np.ndarray) -> np.ndarray:
+    """Exact half-Newton-polytope test, cheapest evidence first.
+
+    ``2 b`` in ``support`` keeps ``b``; a separating hyperplane from a few directions (the degree, its negative,
+    ``2 b`` itself and ``2 b`` minus the support's centroid) drops it; only rows that neither decides cost an LP.
+    """
+    twice = 2 * basis
+    keep = contains_rows(support, twice)
     pts = support.astype(float)
-    m = pts.shape[0]
-    keep = []
-    a_eq = np.vstack([pts.T, np.ones((1, m))])
-    for row in basis:
-        target = np.concatenate([2.0 * row, [1.0]])
-        if contains_rows(support, (2 * row)[None, :])[0]:
-            keep.append(True)
+    centroid = pts.mean(axis=0)
+    undecided = np.flatnonzero(~keep)
+    out = np.zeros(basis.shape[0], dtype=bool)
+    for chunk in np.array_split(undecided, max(1, undecided.size // 512)):
+        if chunk.size == 0:
             continue
-        res = linprog(np.zeros(m), A_eq=a_eq, b_eq=target, bounds=(0, None), method="highs")
-        keep.append(res.status == 0)
-    return basis[np.array(keep, dtype=bool)]
+        t = twice[chunk].astype(float)
+        for dirs in (np.ones_like(t), -np.ones_like(t), t, t - centroid):
+            out[chunk] |= np.einsum("kn,kn->k", dirs, t) > (pts @ dirs.T).max(axis=0) + 1e-9
+    m = pts.shape[0]
+    a_eq = np.vstack([pts.T, np.ones((1, m))])
+    for i in undecided[~out[undecided]]:
+        res = linprog(np.zeros(m), A_eq=a_eq, b_eq=np.concatenate([twice[i], [1.0]]), bounds=(0, None), method="highs")
+        keep[i] = res.status == 0
+    return basis[keep]

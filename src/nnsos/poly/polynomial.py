@@ -24,13 +24,51 @@ from nnsos.errors import PolynomialInvariantError
 Number = int | float
 
 
+def _sort_keys(exps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(words, degree)``: the rows packed into few ``int64`` words whose lexicographic order is the rows'.
+
+    Exponents are non-negative, so fixed-width bit fields (wide enough for the largest exponent, 62 bits per
+    word) preserve the order column by column; equal rows have equal words.
+    """
+    m, n = exps.shape
+    degree = exps.sum(axis=1)
+    top = int(exps.max()) if exps.size else 0
+    bits = max(1, top.bit_length())
+    if n == 0 or exps.min() < 0 or bits > 62:
+        return exps.reshape(m, n), degree
+    per = 62 // bits
+    words = np.zeros((m, -(-n // per)), dtype=np.int64)
+    for j in range(n):
+        words[:, j // per] |= exps[:, j] << np.int64(bits * (per - 1 - j % per))
+    return words, degree
+
+
+def _lexsort(words: np.ndarray, degree: np.ndarray) -> np.ndarray:
+    return np.lexsort([words[:, j] for j in range(words.shape[1] - 1, -1, -1)] + [degree])
+
+
 def grlex_order(exps: np.ndarray) -> np.ndarray:
     """Permutation that sorts the rows of ``exps`` in grlex order (degree first, variable 0 most significant)."""
     if exps.shape[0] == 0:
         return np.zeros(0, dtype=np.int64)
-    keys = [exps[:, j] for j in range(exps.shape[1] - 1, -1, -1)]
-    keys.append(exps.sum(axis=1))
-    return np.lexsort(keys)
+    return _lexsort(*_sort_keys(np.asarray(exps, dtype=np.int64)))
+
+
+def unique_rows(exps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Distinct rows in grlex order and the inverse map (``exps == uniq[inverse]``); faster than
+    ``np.unique(axis=0)``, which compares rows as opaque byte strings."""
+    exps = np.asarray(exps, dtype=np.int64)
+    m = exps.shape[0]
+    if m == 0:
+        return exps, np.zeros(0, dtype=np.int64)
+    words, degree = _sort_keys(exps)
+    order = _lexsort(words, degree)
+    sw = words[order]
+    first = np.ones(m, dtype=bool)
+    first[1:] = np.any(sw[1:] != sw[:-1], axis=1)
+    inverse = np.empty(m, dtype=np.int64)
+    inverse[order] = np.cumsum(first) - 1
+    return exps[order[first]], inverse
 
 
 def combine_terms(exps: np.ndarray, coefs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -39,12 +77,10 @@ def combine_terms(exps: np.ndarray, coefs: np.ndarray) -> tuple[np.ndarray, np.n
     coefs = np.asarray(coefs, dtype=np.float64)
     if exps.shape[0] == 0:
         return exps.reshape(0, exps.shape[1] if exps.ndim == 2 else 0), coefs.reshape(0)
-    uniq, inverse = np.unique(exps, axis=0, return_inverse=True)
-    summed = np.bincount(inverse.ravel(), weights=coefs, minlength=uniq.shape[0])
+    uniq, inverse = unique_rows(exps)
+    summed = np.bincount(inverse, weights=coefs, minlength=uniq.shape[0])
     keep = summed != 0.0
-    uniq, summed = uniq[keep], summed[keep]
-    order = grlex_order(uniq)
-    return uniq[order], summed[order]
+    return uniq[keep], summed[keep]
 
 
 class Polynomial:

@@ -53,6 +53,9 @@ class SolverOptions:
         Print the solver's own log.
     threads
         Threads for the solver's linear algebra (1 is fastest on small SDPs on 2-core machines).
+    term_sparsity
+        Let the backend drop Gram entries pinned to zero and exploit the resulting sparsity (Clarabel: its
+        chordal decomposition); ``False`` keeps dense Gram blocks.
     extra
         Backend-specific settings passed through unchanged.
     """
@@ -62,6 +65,7 @@ class SolverOptions:
     max_iter: int = 200
     verbose: bool = False
     threads: int = 1
+    term_sparsity: bool = True
     extra: dict = field(default_factory=dict)
 
 

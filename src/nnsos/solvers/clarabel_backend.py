@@ -4,6 +4,12 @@ Clarabel solves ``min 1/2 x'Px + q'x s.t. Ax + s = b, s in K``. Our equality row
 variable cones become ``-x + s = 0`` with ``s`` in the non-negative cone and in ``PSDTriangleCone``s, which
 use the same upper-triangle column-major order with sqrt(2) scaling as our ``svec``, so no permutation is
 needed.
+
+Term sparsity: a Gram entry pinned to zero by its own equality row (a monomial ``nu_i nu_j`` that no other
+term of the identity produces) is removed as a variable, so its cone row is structurally empty. Clarabel's
+chordal decomposition (on by default) then sees the sparsity pattern of the Gram matrices and splits each
+into clique blocks (Agler's theorem: a PSD matrix with a chordal zero pattern is a sum of PSD clique blocks),
+which keeps the removed entries exactly zero. ``SolverOptions.term_sparsity = False`` keeps every entry.
 """
 from __future__ import annotations
 
@@ -14,6 +20,22 @@ import scipy.sparse as sp
 
 from nnsos.solvers.base import Backend, SolverOptions, SolverResult, Status, register
 from nnsos.sos.conic import ConicData
+
+
+def pinned_psd_entries(data: ConicData) -> tuple[np.ndarray, np.ndarray]:
+    """Equality rows ``x_k = 0`` on an off-diagonal PSD entry ``k``: ``(rows, distinct columns)``."""
+    a = data.A.tocsr()
+    count = np.diff(a.indptr)
+    single = np.flatnonzero((count == 1) & (data.b == 0))
+    cols = a.indices[a.indptr[single]]
+    offdiag = np.zeros(data.n, dtype=bool)
+    for blk, size in zip(data.psd_slices(), data.psd_sizes):
+        diag = np.cumsum(np.arange(1, size + 1)) - 1  # svec (upper, column-major) positions of the diagonal
+        mask = np.ones(blk.stop - blk.start, dtype=bool)
+        mask[diag] = False
+        offdiag[blk.start: blk.stop] = mask
+    hit = offdiag[cols]
+    return single[hit], np.unique(cols[hit])
 
 
 @register
@@ -41,11 +63,15 @@ class ClarabelBackend(Backend):
     def _solve(self, data: ConicData, options: SolverOptions) -> SolverResult:
         import clarabel
 
-        n, m = data.n, data.m
+        n = data.n
         n_cone = n - data.n_free
-        lower = sp.hstack([sp.csr_matrix((n_cone, data.n_free)), -sp.identity(n_cone, format="csr")])
-        a = sp.vstack([data.A, lower]).tocsc()
-        b = np.concatenate([data.b, np.zeros(n_cone)])
+        rows, cols = pinned_psd_entries(data) if options.term_sparsity else (np.zeros(0, int), np.zeros(0, int))
+        kept_rows = np.setdiff1d(np.arange(data.m), rows)
+        kept_cols = np.setdiff1d(np.arange(n), cols)
+        m = kept_rows.size
+        lower = sp.identity(n, format="csr")[data.n_free:]
+        a = sp.vstack([data.A[kept_rows], -lower]).tocsc()[:, kept_cols]
+        b = np.concatenate([data.b[kept_rows], np.zeros(n_cone)])
         cones = [clarabel.ZeroConeT(m)] if m else []
         if data.n_nonneg:
             cones.append(clarabel.NonnegativeConeT(data.n_nonneg))
@@ -61,12 +87,16 @@ class ClarabelBackend(Backend):
         for key, value in options.extra.items():
             setattr(settings, key, value)
         t0 = time.perf_counter()
-        solver = clarabel.DefaultSolver(sp.csc_matrix((n, n)), data.c, a, b, cones, settings)
+        solver = clarabel.DefaultSolver(sp.csc_matrix((kept_cols.size,) * 2), data.c[kept_cols], a, b, cones,
+                                        settings)
         sol = solver.solve()
         elapsed = time.perf_counter() - t0
         raw = str(sol.status)
         status = self.map_status(raw)
-        x = np.asarray(sol.x, dtype=float) if len(sol.x) == n else None
+        x = None
+        if len(sol.x) == kept_cols.size:
+            x = np.zeros(n)
+            x[kept_cols] = np.asarray(sol.x, dtype=float)
         if x is not None and not np.all(np.isfinite(x)):
             status, x = Status.NUMERICAL_ERROR, None
         obj = float(sol.obj_val) + data.c0 if status.has_solution else None

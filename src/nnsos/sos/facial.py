@@ -93,7 +93,8 @@ def facial_reduce(data: ConicData, max_rounds: int = 5, tol: float = 1e-7) -> tu
 
 
 def _remove(data: ConicData, zero: np.ndarray) -> tuple[ConicData, np.ndarray, int, int]:
-    """Drop zero scalars and the Gram rows/columns of zero diagonals; returns kept column indices."""
+    """Drop zero scalars and the Gram rows/columns of zero diagonals; returns the kept column indices and the
+    numbers of removed scalar variables (non-negative scalars and Gram entries) and of removed monomials."""
     zero_set = set(int(z) for z in zero)
     _, _, blocks = _layout(data)
     keep = [np.arange(data.n_free)]
@@ -114,4 +115,4 @@ def _remove(data: ConicData, zero: np.ndarray) -> tuple[ConicData, np.ndarray, i
         sizes.append(int(idx.size))
     cols = np.concatenate(keep).astype(int)
     reduced = ConicData(data.c[cols], data.c0, data.A[:, cols].tocsr(), data.b, data.n_free, int(nn_keep.size), sizes)
-    return reduced, cols, int(nn.size - nn_keep.size), n_mono
+    return reduced, cols, int(data.n - cols.size), n_mono

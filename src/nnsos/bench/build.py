@@ -1,7 +1,8 @@
 """Build-time benchmark: one realistic SOS program built with nnsos and with SumOfSquares.py (picos).
 
-Run as ``OMP_NUM_THREADS=1 .venv/bin/python bench/bench_build.py`` (``make bench``). The last line printed
-is ``build_ratio_vs_sumofsquares: <number>`` (SumOfSquares build time / nnsos build time).
+Part of ``nnsos bench`` (``make bench``): :func:`run_build` reports each line through ``progress`` and returns
+them with ``build_ratio_vs_sumofsquares`` (SumOfSquares build time / nnsos build time). Drake's SOS
+construction is compared where ``pydrake`` is installed.
 
 The program is the Lyapunov decrease condition of a small neural-network closed loop in the variables
 ``z = (x, y)``, ``x`` in R^3 the state and ``y`` in R^3 the outputs of a ReLU layer ``y = relu(W x)``
@@ -27,15 +28,13 @@ import sys
 import time
 from typing import Callable
 
-os.environ.setdefault("OMP_NUM_THREADS", "1")
+import numpy as np
 
-import numpy as np  # noqa: E402
-
-from nnsos.check.certificate import check_certificate  # noqa: E402
-from nnsos.poly.basis import monomials  # noqa: E402
-from nnsos.poly.polynomial import Polynomial  # noqa: E402
-from nnsos.solvers.base import available_backends, backend_names  # noqa: E402
-from nnsos.sos.program import SOSProgram  # noqa: E402
+from nnsos.check.certificate import check_certificate
+from nnsos.poly.basis import monomials
+from nnsos.poly.polynomial import Polynomial
+from nnsos.solvers.base import available_backends, backend_names
+from nnsos.sos.program import SOSProgram
 
 NX, NY = 3, 3
 EPS = 0.01
@@ -130,11 +129,21 @@ def picos_sizes(prob) -> dict:
             "n_vars": sum(v.dim for v in prob.variables.values())}
 
 
-def main() -> int:
-    """Run the benchmark; prints a report and, last, the build ratio."""
+def run_build(progress: Callable[[str], None] = print) -> dict:
+    """Run the benchmark; reports each line and returns them with the build ratio."""
+    lines: list[str] = []
+
+    def say(line: str) -> None:
+        lines.append(line)
+        progress(line)
+
+    return {"lines": lines, **_run(say)}
+
+
+def _run(say: Callable[[str], None]) -> dict:
     a, b, w = problem_data()
-    print(f"benchmark: quartic Lyapunov decrease, {NX + NY} variables (x in R^{NX}, y = relu(W x) in R^{NY})")
-    print(f"python {sys.version.split()[0]}, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}")
+    say(f"benchmark: quartic Lyapunov decrease, {NX + NY} variables (x in R^{NX}, y = relu(W x) in R^{NY})")
+    say(f"python {sys.version.split()[0]}, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}")
 
     # warm-up: imports and first-call caches of both libraries
     build_nnsos(a, b, w)
@@ -151,8 +160,8 @@ def main() -> int:
 
     t_nn, nn_times, (prog, data) = best_time(lambda: build_nnsos(a, b, w), NNSOS_REPEATS)
     s = data.summary()
-    print(f"nnsos sizes: psd_blocks={s['psd_blocks']} rows={s['n_eq']} vars={s['n_vars']}")
-    print(f"nnsos build: best {t_nn * 1e3:.2f} ms, median {statistics.median(nn_times) * 1e3:.2f} ms "
+    say(f"nnsos sizes: psd_blocks={s['psd_blocks']} rows={s['n_eq']} vars={s['n_vars']}")
+    say(f"nnsos build: best {t_nn * 1e3:.2f} ms, median {statistics.median(nn_times) * 1e3:.2f} ms "
           f"over {NNSOS_REPEATS} runs (SOSProgram construction + to_conic)")
 
     # ------------------------------------------------------------------ nnsos solves
@@ -162,10 +171,10 @@ def main() -> int:
         name, extra, label = runs.pop(0)
         tag = name + label
         if name not in registered:
-            print(f"nnsos solve [{tag}]: skipped: backend not registered")
+            say(f"nnsos solve [{tag}]: skipped: backend not registered")
             continue
         if name not in available:
-            print(f"nnsos solve [{tag}]: skipped: solver not installed")
+            say(f"nnsos solve [{tag}]: skipped: solver not installed")
             continue
         t0 = time.perf_counter()
         sol = prog.solve(name, time_limit=SOLVE_TIME_LIMIT, extra=extra)
@@ -173,7 +182,7 @@ def main() -> int:
         report = check_certificate(prog, sol.x) if sol.x is not None else None
         sound = bool(report and report.sound)
         why = "" if sound or report is None else f" ({report.reason[:90]})"
-        print(f"nnsos solve [{tag}]: status={sol.status.value} solver_s={sol.timing.get('solve_s', 0.0):.3f} "
+        say(f"nnsos solve [{tag}]: status={sol.status.value} solver_s={sol.timing.get('solve_s', 0.0):.3f} "
               f"wall_s={wall:.3f} iterations={sol.result.iterations} certificate_sound={sound}{why}")
         if name == "cvxopt" and not extra and not sound:
             # CVXOPT's default KKT solver needs rank([G; A]) = n; the products h_j h_k make the free
@@ -181,30 +190,73 @@ def main() -> int:
             runs.append(("cvxopt", {"kktsolver": "ldl"}, ", kktsolver=ldl"))
 
     # ------------------------------------------------------------------ SumOfSquares
+    t_drake = _drake(print)
+    peers = {"nnsos_build_s": t_nn, "drake_build_s": t_drake,
+             "build_ratio_vs_drake": t_drake / t_nn if t_drake else None}
     if not sos_ok:
-        print(f"SumOfSquares build: skipped: {sos_err}")
-        print("build_ratio_vs_sumofsquares: nan")
-        return 0
+        say(f"SumOfSquares build: skipped: {sos_err}")
+        return {**peers, "build_ratio_vs_sumofsquares": None}
     from sympy.core.cache import clear_cache
 
     t_sos, sos_times, prob = best_time(lambda: build_sumofsquares(a, b, w), SOS_REPEATS, before=clear_cache)
     ps = picos_sizes(prob)
-    print(f"SumOfSquares sizes: psd_blocks={ps['psd_blocks']} rows={ps['n_eq']} vars={ps['n_vars']}")
-    print(f"SumOfSquares build: best {t_sos:.3f} s over {SOS_REPEATS} runs "
+    say(f"SumOfSquares sizes: psd_blocks={ps['psd_blocks']} rows={ps['n_eq']} vars={ps['n_vars']}")
+    say(f"SumOfSquares build: best {t_sos:.3f} s over {SOS_REPEATS} runs "
           f"({', '.join(f'{v:.3f}' for v in sos_times)} s; sympy expressions + add_sos_constraint)")
     try:
         t0 = time.perf_counter()
         sol = prob.solve(solver="cvxopt", primals=None, max_iterations=200)
         wall = time.perf_counter() - t0
         search = float(getattr(sol, "searchTime", float("nan")))
-        print(f"SumOfSquares solve [picos/cvxopt]: status={sol.claimedStatus} solver_s={search:.3f} "
+        say(f"SumOfSquares solve [picos/cvxopt]: status={sol.claimedStatus} solver_s={search:.3f} "
               f"wall_s={wall:.3f} (picos reformulation and conversion: {wall - search:.3f} s)")
     except Exception as exc:  # noqa: BLE001 - the peer's failure is a result, not a crash
-        print(f"SumOfSquares solve [picos/cvxopt]: skipped: {type(exc).__name__}: {exc}")
+        say(f"SumOfSquares solve [picos/cvxopt]: skipped: {type(exc).__name__}: {exc}")
 
-    print(f"build_ratio_vs_sumofsquares: {t_sos / t_nn:.1f}")
-    return 0
+    say(f"build_ratio_vs_sumofsquares: {t_sos / t_nn:.1f}")
+    return {**peers, "sumofsquares_build_s": t_sos, "build_ratio_vs_sumofsquares": t_sos / t_nn}
 
 
-if __name__ == "__main__":
-    raise SystemExit(main())
+def _drake(say: Callable[[str], None]) -> float | None:
+    """Best build time of the same program in Drake, where ``pydrake`` is installed (``None`` otherwise)."""
+    try:
+        from pydrake.solvers import MathematicalProgram  # noqa: F401
+    except ImportError:
+        say("Drake build: skipped: pydrake is not installed (make bench installs the 'peers' extra)")
+        return None
+    a, b, w = problem_data()
+    t, _, prog = best_time(lambda: build_drake(a, b, w), NNSOS_REPEATS)
+    psd = sorted((c.evaluator().matrix_rows() for c in prog.positive_semidefinite_constraints()), reverse=True)
+    rows = sum(c.evaluator().num_constraints() for c in prog.linear_equality_constraints())
+    say(f"Drake sizes: psd_blocks={psd} rows={rows} vars={prog.num_vars()}")
+    say(f"Drake build: best {t * 1e3:.2f} ms over {NNSOS_REPEATS} runs (MathematicalProgram: NewSosPolynomial, "
+          "AddSosConstraint)")
+    return t
+
+
+def build_drake(a: np.ndarray, b: np.ndarray, w: np.ndarray):
+    """The same program with Drake's symbolic SOS interface (same bases for ``V`` and the ``sigma_i``; Drake
+    chooses the remainder's basis itself)."""
+    from pydrake.solvers import MathematicalProgram
+    from pydrake.symbolic import Monomial, Variables
+    from pydrake.symbolic import Polynomial as DPoly
+
+    prog = MathematicalProgram()
+    x = prog.NewIndeterminates(NX, "x")
+    y = prog.NewIndeterminates(NY, "y")
+    z = np.concatenate([x, y])
+    zvars = Variables(z)
+    quad_x = [Monomial(x[i]) * Monomial(x[j]) for i in range(NX) for j in range(i, NX)]
+    v, _ = prog.NewSosPolynomial(np.array([Monomial(xi) for xi in x] + quad_x))
+    xp = a @ x + b @ y
+    wx = w @ x
+    env = {x[i]: xp[i] for i in range(NX)}
+    decrease = v - DPoly(v.ToExpression().Substitute(env), zvars) - EPS * DPoly(x @ x, zvars)
+    lin = np.array([Monomial(zi) for zi in z])
+    for gi in list(y) + [y[j] - wx[j] for j in range(NY)]:
+        sigma, _ = prog.NewSosPolynomial(lin)
+        decrease -= sigma * DPoly(gi, zvars)
+    for j in range(NY):
+        decrease -= prog.NewFreePolynomial(zvars, 2) * DPoly(y[j] * (y[j] - wx[j]), zvars)
+    prog.AddSosConstraint(decrease)
+    return prog
