@@ -1,4 +1,4 @@
-"""What each change to Algorithm 1 buys on the MPC-imitation example (run on demand; ~10 minutes).
+"""What each change to Algorithm 1 buys on the MPC-imitation example (run on demand; ~25 minutes).
 
 Runs the sequential method with one change switched off at a time and prints, side by side in one run,
 the certified area inside [-4, 4] x [-2, 2], alpha^B, the number of SDPs and the wall time.
@@ -7,13 +7,17 @@ from __future__ import annotations
 
 import time
 
+from nnsos.analysis.sequential_sdp import FAMILIES
 from nnsos.examples import get_example
 from nnsos.problem import region_area, run_method
 
 VARIANTS = {
-    "default (quartic sparse sigma_q, facial reduction, 2 workers)": ({}, {}),
+    "default (quartic sparse sigma_q, pair products, facial reduction, 2 workers)": ({}, {}),
+    "no pair products g_i g_j (the default before)": ({"families": FAMILIES}, {}),
+    "quadratic sigma_q, no pair products": ({"sigma_q": "quadratic", "families": FAMILIES}, {}),
+    "quadratic sigma_q with pair products": ({"sigma_q": "quadratic"}, {}),
+    "quartic V (lyapunov_degree 4), no pair products": ({"lyapunov_degree": 4, "families": FAMILIES}, {}),
     "g and h normalised to unit coefficients": ({}, {}, {"normalize": True}),
-    "quadratic sigma_q": ({"sigma_q": "quadratic"}, {}),
     "B objective on (grow: least integral of sigma_q)": ({"grow": True}, {}),
     "no facial reduction": ({}, {"facial_reduction": False}),
     "1 worker (sequential line search)": ({"workers": 1}, {}),

@@ -148,3 +148,23 @@ def test_bisection_finds_the_threshold_and_stops_on_request():
     early = bisection(evaluate, 0.5, 1.0, 1e-3, 0.5, workers=1, stop=lambda: len(asked) >= 3)
     assert len(asked) == 3 and early == max(p for p in asked if p <= 1.3)  # best point found before the stop
     assert bisection(evaluate, 0.5, 1.0, 1e-3, 0.5, stop=lambda: True) == 0.5  # nothing asked once stopped
+
+
+def test_pair_products_family_stays_sound():
+    from dataclasses import replace as dc_replace
+
+    from nnsos.analysis.sequential_sdp import FAMILIES
+
+    families = {"families": FAMILIES + ("g_pairs",), "workers": 1, "max_iter": 3}
+    ce = get_example("counterexample")
+    assert run_method(dc_replace(ce, settings={**ce.settings, "sequential": families}), "sequential").verdict == "not_certified"
+    prob = get_example("sat_lqr")
+    res = run_method(dc_replace(prob, settings={**prob.settings, "sequential": families}), "sequential")
+    assert res.verdict == "LAS", res.reason
+    import re
+
+    assert any(re.fullmatch(r"sigma_g\d+g\d+", b.name) for b in res.certificates[0][1].blocks)  # pair multipliers
+    sets = build_loop_sets(prob.loop)
+    pts = np.random.default_rng(5).uniform(prob.box[0], prob.box[1], size=(100_000, 2))
+    inside = pts[_inside(res, sets, pts)][:5_000]
+    assert np.all(converged(prob.loop, inside))

@@ -27,7 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from nnsos.analysis.multipliers import accumulate, free_times, identity_degree, remainder_basis, sos_times
+from nnsos.analysis.multipliers import (accumulate, free_times, identity_degree, pair_products, remainder_basis,
+                                        sos_times)
 from nnsos.analysis.reductions import Reductions
 from nnsos.models.semialgebraic import LoopSets
 from nnsos.poly.affine import AffinePoly
@@ -37,8 +38,12 @@ from nnsos.sos.program import SOSProgram
 
 
 FAMILIES = ("g_times_q", "xSx_times_q", "sos_times_g")
-"""Selectable multiplier families of the decrease identity: ``tau_i g_i q`` for ``i`` in ``I_0``, ``x^T S x q``
+"""Default multiplier families of the decrease identity: ``tau_i g_i q`` for ``i`` in ``I_0``, ``x^T S x q``
 and ``sigma_i(x) g_i`` (measured on the MPC example: without the first the certified area roughly halves)."""
+
+OPTIONAL_FAMILIES = ("g_pairs",)
+"""Opt-in families: ``g_pairs`` adds ``sigma_ij(x) g_i g_j`` for all pairs of linear inequalities to the decrease
+and invariance identities (products that let a certificate reason about neurons switching together)."""
 
 
 @dataclass
@@ -117,12 +122,17 @@ def build_sequential_sdp(sets: LoopSets, alpha: float, lyapunov_degree: int, *, 
     if "sos_times_g" in families:
         terms += [sos_times(prog, gi, target, mult, name=f"sigma_g{i}") for i, gi in enumerate(sets.g)]
     terms += [free_times(prog, hk, min(target, hk.degree + eq_degree), mult, name=f"p_h{k}") for k, hk in enumerate(sets.h)]
+    pairs = pair_products(sets.g, "linear") if "g_pairs" in families else []
+    # quadratic multipliers on the (quadratic) products: enough to relate two neurons, and a quartic sigma_q
+    # does not multiply their number of Gram entries
+    terms += [sos_times(prog, gij, min(target, 4), mult, name=f"sigma_g{i}g{j}") for i, j, gij in pairs]
     dec = lhs - accumulate(terms, prog)
     _remainder(prog, dec, "decrease", reductions)
     bar_lhs = q_next - (m_q * q if fixed is None else q * m_q)
     tb = identity_degree(bar_lhs)
     bterms = [sos_times(prog, gi, tb, mult, no_constant=False, name=f"mu_g{i}") for i, gi in enumerate(sets.g)]
     bterms += [free_times(prog, hk, min(tb, hk.degree + eq_degree), mult, name=f"r_h{k}") for k, hk in enumerate(sets.h)]
+    bterms += [sos_times(prog, gij, min(tb, 4), mult, no_constant=False, name=f"mu_g{i}g{j}") for i, j, gij in pairs]
     bar = bar_lhs - accumulate(bterms, prog)
     _remainder(prog, bar, "invariance", reductions)
     if previous is not None:

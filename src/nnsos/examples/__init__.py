@@ -72,7 +72,11 @@ def mpc_problem(epochs: int = 2000, samples_grid: int = 250, sequential: dict | 
                         "A_lin_eigenvalues": meta["A_lin_eigenvalues"]},
                 "paper": {"iterations": 7, "alpha_B": 2.84, "note": "the paper's own trained network"}}
 
-    seq = {"sigma_q": "quartic_sparse", **(sequential or {})}
+    from nnsos.analysis.sequential_sdp import FAMILIES
+
+    # the pair products g_i g_j let the certificate follow neurons switching: without them Algorithm 1 stops at
+    # the activation region of the origin (certified 1.85 of its 1.96 in the box), with them it reaches past it
+    seq = {"sigma_q": "quartic_sparse", "families": FAMILIES + ("g_pairs",), **(sequential or {})}
     name = "mpc" if tuple(hidden) == (5, 5) else "mpc_" + "x".join(str(h) for h in hidden)
     return Problem(name, loop, "sequential", region=[q], box=box,
                    settings={"sequential": seq, "local": {"lyapunov_degree": 2, "multiplier_degree": 4}},

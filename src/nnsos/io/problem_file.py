@@ -342,11 +342,12 @@ def _sequential_settings(spec: Any) -> dict:
     for key, value in spec.items():
         kind = SEQUENTIAL_KEYS[key]
         if kind in (bool, list):
-            from nnsos.analysis.sequential_sdp import FAMILIES
+            from nnsos.analysis.sequential_sdp import FAMILIES, OPTIONAL_FAMILIES
 
-            if not isinstance(value, kind) or (kind is list and not set(value) <= set(FAMILIES)):
+            known = FAMILIES + OPTIONAL_FAMILIES
+            if not isinstance(value, kind) or (kind is list and not set(value) <= set(known)):
                 raise InputError(f"analysis.sequential.{key}: expected a {kind.__name__}"
-                                 + (f" of {', '.join(FAMILIES)}" if kind is list else "") + f", got {value!r}")
+                                 + (f" of {', '.join(known)}" if kind is list else "") + f", got {value!r}")
             out[key] = tuple(value) if kind is list else value
             continue
         ok = isinstance(value, str) if kind is str else (
