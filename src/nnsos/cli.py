@@ -210,7 +210,7 @@ def bench(suites: str = typer.Option("build,scaling,reductions", help="comma-sep
     check_suites(names)
     nets = _networks(networks)
     console.print(f"[bold]nnsos bench[/bold]: {', '.join(names)}")
-    run_suite(names, out, budget, nets, progress=lambda line: console.print(f"  {line}"))
+    run_suite(names, out, budget, nets, progress=lambda line: console.print(f"  {line}", markup=False, highlight=False))
     console.print(f"  wrote {out / 'bench.json'}, {out / 'bench.md'}")
 
 

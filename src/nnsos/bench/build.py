@@ -189,8 +189,8 @@ def _run(say: Callable[[str], None]) -> dict:
             # multiplier columns dependent (rank 81 of 84 here). The LDL KKT solver copes.
             runs.append(("cvxopt", {"kktsolver": "ldl"}, ", kktsolver=ldl"))
 
-    # ------------------------------------------------------------------ SumOfSquares
-    t_drake = _drake(print)
+    # ------------------------------------------------------------------ peers: Drake, then SumOfSquares
+    t_drake = _drake(say)
     peers = {"nnsos_build_s": t_nn, "drake_build_s": t_drake,
              "build_ratio_vs_drake": t_drake / t_nn if t_drake else None}
     if not sos_ok:
