@@ -143,27 +143,28 @@ def leaky_positive_feedback() -> tuple[Problem, str]:
     return _problem("leaky_positive_feedback", loop, 0.5, _box(1)), "unstable"
 
 
+def _scalar_neuron_loop(name: str, activation, gain: float) -> NeuralLoop:
+    """``x+ = 0.5 x + gain * act(x)`` with one neuron."""
+    x, w = Polynomial.variables(2)
+    return NeuralLoop(np.array([[1.0]]), np.zeros((1, 1)), np.zeros(1), [activation], [0.5 * x + gain * w], ["x"],
+                      name=name)
+
+
 def relu_one_sided() -> tuple[Problem, str]:
     """x+ = 0.5 x + 0.8 relu(x): slope 1.3 for x > 0 (diverges), 0.5 for x < 0; the linearisation (relu'(0) = 0) reads 0.5."""
-    x, w = Polynomial.variables(2)
-    loop = NeuralLoop(np.array([[1.0]]), np.zeros((1, 1)), np.zeros(1), [ReLU()], [0.5 * x + 0.8 * w], ["x"],
-                      name="relu_one_sided")
+    loop = _scalar_neuron_loop("relu_one_sided", ReLU(), 0.8)
     return _problem("relu_one_sided", loop, 0.5, _box(1)), "unstable"
 
 
 def leaky_one_sided() -> tuple[Problem, str]:
     """x+ = 0.5 x + 0.8 leaky(x; 0.1): slope 1.3 for x > 0, 0.58 for x < 0; the linearisation (left slope) reads 0.58."""
-    x, w = Polynomial.variables(2)
-    loop = NeuralLoop(np.array([[1.0]]), np.zeros((1, 1)), np.zeros(1), [LeakyReLU(0.1)], [0.5 * x + 0.8 * w], ["x"],
-                      name="leaky_one_sided")
+    loop = _scalar_neuron_loop("leaky_one_sided", LeakyReLU(0.1), 0.8)
     return _problem("leaky_one_sided", loop, 0.5, _box(1)), "unstable"
 
 
 def relu_marginal_one_sided() -> tuple[Problem, str]:
     """x+ = 0.5 x + 0.5 relu(x): x+ = x for every x > 0 (a half-line of equilibria, not attractive)."""
-    x, w = Polynomial.variables(2)
-    loop = NeuralLoop(np.array([[1.0]]), np.zeros((1, 1)), np.zeros(1), [ReLU()], [0.5 * x + 0.5 * w], ["x"],
-                      name="relu_marginal_one_sided")
+    loop = _scalar_neuron_loop("relu_marginal_one_sided", ReLU(), 0.5)
     return _problem("relu_marginal_one_sided", loop, 0.5, _box(1)), "unstable"
 
 

@@ -16,6 +16,7 @@ from nnsos.examples import get_example
 from nnsos.problem import run_method
 from nnsos.solvers.clarabel_backend import pinned_psd_entries
 from nnsos.sos.conic import assemble
+from nnsos.sos.program import svec_indices
 
 
 @pytest.mark.parametrize("problem", sorted(LIBRARY))
@@ -45,8 +46,8 @@ def test_pinned_entries_are_off_diagonal_single_entry_zero_rows(problem):
         assert a.indices[a.indptr[r]] in cols
     assert np.all(cols >= data.n_free + data.n_nonneg)
     for blk, size in zip(data.psd_slices(), data.psd_sizes):
-        diag = blk.start + np.cumsum(np.arange(1, size + 1)) - 1
-        assert not np.isin(diag, cols).any()
+        r, c = svec_indices(size)
+        assert not np.isin(blk.start + np.flatnonzero(r == c), cols).any()
 
 
 @pytest.fixture(scope="module")

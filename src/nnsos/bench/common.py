@@ -20,7 +20,7 @@ def psd_scalars(blocks: list[int]) -> int:
     return int(sum(s * (s + 1) // 2 for s in blocks))
 
 
-def build_first_problem_a(problem: Problem, reductions: Reductions = Reductions()) -> tuple[dict, SOSProgram]:
+def _build_first_problem_a(problem: Problem, reductions: Reductions) -> tuple[dict, SOSProgram]:
     """Build Algorithm 1's first SDP (problem A at ``alpha_0`` with the linearisation's ``sigma_q``): its size
     (``variables``, ``psd_blocks``, ``largest_block``, ``psd_scalars``, ``rows``, ``columns``, ``build_s``) and
     the program. Problem A keeps ``sigma_q`` fixed, so its size does not depend on the ``sigma_q`` basis."""
@@ -38,13 +38,16 @@ def build_first_problem_a(problem: Problem, reductions: Reductions = Reductions(
 
 
 def first_problem_a(problem: Problem, reductions: Reductions = Reductions(), solver: str = "clarabel",
-                    time_limit: float | None = None) -> dict:
-    """:func:`build_first_problem_a`, then solve and check it: the size and cost of one step of the method, and
+                    time_limit: float | None = None, solve_limit: int | None = None) -> dict:
+    """Build Algorithm 1's first SDP, then solve and check it: the size and cost of one step of the method, and
     whether its certificate holds.
 
     ``psd_scalars`` counts the program as built, ``psd_scalars_solved`` what the solver got after facial
-    reduction and presolve."""
-    row, program = build_first_problem_a(problem, reductions)
+    reduction and presolve. A program with more than ``solve_limit`` PSD scalars is only built and counted
+    (status ``"not solved (too large)"``)."""
+    row, program = _build_first_problem_a(problem, reductions)
+    if solve_limit is not None and row["psd_scalars"] > solve_limit:
+        return {**row, "status": "not solved (too large)", "certified": None}
     t1 = time.perf_counter()
     sol = program.solve(solver, time_limit=time_limit, **reductions.solver_kwargs())
     t2 = time.perf_counter()

@@ -15,7 +15,7 @@ from dataclasses import replace
 from typing import Callable
 
 from nnsos.analysis.reductions import Reductions
-from nnsos.bench.common import build_first_problem_a, first_problem_a, markdown_table, with_settings
+from nnsos.bench.common import first_problem_a, markdown_table, with_settings
 from nnsos.examples import mpc_problem
 from nnsos.problem import Problem, region_area, run_method
 
@@ -32,11 +32,7 @@ def run_reductions(problem: Problem | None = None, solve_limit: int = 60_000, ti
     problem = problem or mpc_problem()
     rows = []
     for name, red in _variants():
-        size, _ = build_first_problem_a(problem, red)
-        if size["psd_scalars"] > solve_limit:
-            row = {**size, "status": "not solved (too large)", "certified": None}
-        else:
-            row = first_problem_a(problem, red, time_limit=time_limit)
+        row = first_problem_a(problem, red, time_limit=time_limit, solve_limit=solve_limit)
         row["variant"] = name
         rows.append(row)
         progress(f"reductions / {name}: {row['psd_scalars']} PSD scalars, {row['status']}")

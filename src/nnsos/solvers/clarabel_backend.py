@@ -20,6 +20,7 @@ import scipy.sparse as sp
 
 from nnsos.solvers.base import Backend, SolverOptions, SolverResult, Status, register
 from nnsos.sos.conic import ConicData
+from nnsos.sos.program import svec_indices
 
 
 def pinned_psd_entries(data: ConicData) -> tuple[np.ndarray, np.ndarray]:
@@ -30,10 +31,8 @@ def pinned_psd_entries(data: ConicData) -> tuple[np.ndarray, np.ndarray]:
     cols = a.indices[a.indptr[single]]
     offdiag = np.zeros(data.n, dtype=bool)
     for blk, size in zip(data.psd_slices(), data.psd_sizes):
-        diag = np.cumsum(np.arange(1, size + 1)) - 1  # svec (upper, column-major) positions of the diagonal
-        mask = np.ones(blk.stop - blk.start, dtype=bool)
-        mask[diag] = False
-        offdiag[blk.start: blk.stop] = mask
+        rows, cols_in_block = svec_indices(size)
+        offdiag[blk] = rows != cols_in_block
     hit = offdiag[cols]
     return single[hit], np.unique(cols[hit])
 
