@@ -1,4 +1,4 @@
-"""What each change to Algorithm 1 buys on the MPC-imitation example (run on demand; ~25 minutes).
+"""What each change to Algorithm 1 buys on the MPC-imitation example (run on demand; about 2 hours).
 
 Runs the sequential method with one change switched off at a time and prints, side by side in one run,
 the certified area inside [-4, 4] x [-2, 2], alpha^B, the number of SDPs and the wall time.
@@ -12,15 +12,12 @@ from nnsos.examples import get_example
 from nnsos.problem import region_area, run_method
 
 VARIANTS = {
-    "default (quartic sparse sigma_q, pair products, facial reduction, 2 workers)": ({}, {}),
-    "no pair products g_i g_j (the default before)": ({"families": FAMILIES}, {}),
-    "quadratic sigma_q, no pair products": ({"sigma_q": "quadratic", "families": FAMILIES}, {}),
-    "quadratic sigma_q with pair products": ({"sigma_q": "quadratic"}, {}),
-    "quartic V (lyapunov_degree 4), no pair products": ({"lyapunov_degree": 4, "families": FAMILIES}, {}),
-    "g and h normalised to unit coefficients": ({}, {}, {"normalize": True}),
+    "default (quartic sparse sigma_q, pair products, eq_degree 2, ReLU chords on a box, 2 workers)": ({}, {}),
+    "no ReLU chords (bounds_box off)": ({"bounds_box": None}, {}),
+    "no ReLU chords, eq_degree 0 (the default before)": ({"bounds_box": None, "eq_degree": 0}, {}),
+    "quadratic sigma_q": ({"sigma_q": "quadratic"}, {}),
+    "no pair products g_i g_j": ({"families": FAMILIES, "bounds_box": None, "eq_degree": 0}, {}),
     "B objective on (grow: least integral of sigma_q)": ({"grow": True}, {}),
-    "no facial reduction": ({}, {"facial_reduction": False}),
-    "1 worker (sequential line search)": ({"workers": 1}, {}),
 }
 
 

@@ -181,6 +181,24 @@ def test_full_size_run():
     assert area > meta["feasible_area"]
 
 
+@pytest.mark.slow
+def test_full_mpc_example_algorithm1():
+    """The full example (about 18 minutes): LAS with a quartic sigma_q inside the chords' box, checked regions
+    that never shrink, and at least 90 % of the MPC feasible set's area (measured: 94 %)."""
+    from nnsos.examples import mpc_problem
+    from nnsos.problem import run_problem
+
+    prob = mpc_problem()
+    prob.compare = ()
+    res = run_problem(prob)
+    assert res.verdict == "LAS", res.reason
+    assert res.region.degree == 4 and res.checks["simulation_violations"] == 0
+    assert res.extra["sequential"]["regions_shrunk_points"] == 0
+    assert res.extra["sequential"]["bounds_box"]["cuts"] > 0
+    areas = res.extra["areas"]
+    assert areas["certified"] >= 0.9 * areas["mpc_feasible_set"]
+
+
 def test_training_without_torch_says_how_to_install(monkeypatch, tmp_path):
     import sys
 

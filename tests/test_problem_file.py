@@ -54,6 +54,8 @@ CASES = [
     (["analysis", "reductions"], {"facial": 0}, r"reductions \['facial'\] must be true or false"),
     (["analysis", "reductions"], ["newton"], r"analysis\.reductions: expected a mapping"),
     (["analysis", "sequential"], {"time_budget_s": -5}, r"analysis\.sequential\.time_budget_s: expected a positive"),
+    (["analysis", "sequential"], {"bounds_box": [[-1, 1]]}, r"analysis\.sequential\.bounds_box: expected shape \(2, 2\)"),
+    (["analysis", "sequential"], {"bounds_box": [[1, -1], [-1, 1]]}, r"bounds_box: each row must be \[lo, hi\]"),
 ]
 
 
@@ -70,10 +72,12 @@ def test_explicit_plant_and_region():
 
 def test_reductions_and_time_budget_are_read():
     data = mutate(mutate(BASE, ["analysis", "reductions"], {"newton": False}), ["analysis", "sequential"],
-                  {"time_budget_s": 30})
+                  {"time_budget_s": 30, "bounds_box": [[-2, 2], [-1, 1.5]]})
     prob = problem_from_dict(data)
     assert prob.settings["reductions"] == {"newton": False}
     assert prob.settings["sequential"]["time_budget_s"] == 30.0
+    lo, hi = prob.settings["sequential"]["bounds_box"]
+    assert lo.tolist() == [-2.0, -1.0] and hi.tolist() == [2.0, 1.5]
 
 
 @pytest.mark.parametrize("path,value,pattern", [

@@ -285,3 +285,47 @@ def test_lower_bound_is_exact(which: str) -> None:
     above.add_sos(AffinePoly.from_poly(p - (minimum + 1e-3)), basis)
     sol3 = above.solve("clarabel")
     assert not (sol3.ok and check_certificate(above, sol3.x).sound)
+
+
+def test_refinement_cancels_small_rows_to_their_own_scale() -> None:
+    """Out-of-support rows of very different magnitudes sharing variables: ``1000 (a + b - 1.3)`` and
+    ``1e-13 (a - b - 0.7)`` (coefficients of 1 and x; the remainder basis ``[x]`` supports only x^2). Unscaled,
+    least squares treats the small row's direction as numerically zero (below its singular-value cut-off) and
+    leaves it unsolved, which its own rounding bound cannot cover; scaled by their own magnitudes both rows
+    cancel to rounding level and the check proves the identity."""
+    from nnsos.sos.refine import refine_free
+
+    prog = SOSProgram(1, ["x"])
+    (x,) = Polynomial.variables(1)
+    a, b = prog.scalar("a"), prog.scalar("b")
+    prog.add_sos((a + b) * 1000.0 - 1300.0 + (a - b) * x * 1e-13 - x * 0.7e-13 + x * x, np.array([[1]]), "r")
+    point = np.array([1.0 + 3e-9, 0.3 - 2e-9, 1.0])  # a solver's answer: both rows off by ~1e-9 relative
+    assert not check_certificate(prog, point).sound
+    refined, info = refine_free(prog, point)
+    assert info["after"] <= 1e-15 < info["before"]
+    assert refined[2] == 1.0  # the remainder's Gram entry is never moved
+    rep = check_certificate(prog, refined)
+    assert rep.sound, rep.reason
+
+
+def test_proven_point_clips_scalars_and_lifts_multiplier_grams() -> None:
+    """What Algorithm 1 hands from problem A to problem B must be what the check proved: a non-negative scalar
+    at -1e-14 becomes 0, and a multiplier Gram matrix with eigenvalue -1e-13 is shifted until it is provably PSD;
+    remainder blocks are left as they are."""
+    from nnsos.check.certificate import proven_point
+
+    prog = SOSProgram(1, ["x"])
+    (x,) = Polynomial.variables(1)
+    sigma, blk = prog.sos_poly(monomials(1, 1, 0), "sigma")
+    t = prog.scalar("t", nonneg=True)
+    rem = prog.add_sos(sigma + t + x * x, monomials(1, 1, 0), "r")
+    point = np.zeros(prog.ndec)
+    point[blk.offset: blk.offset + 3] = [1.0, np.sqrt(2.0), 1.0 - 1e-13]  # [[1, 1], [1, 1 - 1e-13]]: eigenvalue < 0
+    point[rem.offset: rem.offset + 3] = [1.0, 0.0, 1.0 - 1e-13]
+    point[[v.start for v in prog.variables if v.name == "t"][0]] = -1e-14
+    proven = proven_point(prog, point)
+    assert np.linalg.eigvalsh(smat(point[blk.offset: blk.offset + 3], 2))[0] < 0
+    assert np.linalg.eigvalsh(smat(proven[blk.offset: blk.offset + 3], 2))[0] > 0
+    assert proven[[v.start for v in prog.variables if v.name == "t"][0]] == 0.0
+    assert np.array_equal(proven[rem.offset: rem.offset + 3], point[rem.offset: rem.offset + 3])
+    assert proven[blk.offset + 1] == point[blk.offset + 1]  # only the diagonal moves

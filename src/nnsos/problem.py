@@ -77,12 +77,16 @@ def run_method(problem: Problem, method: str | None = None, solver: str = "clara
                               {"sound": False, "residual_max": None, "gram_min_eig": None, "simulation_violations": None})
     reductions = Reductions.from_settings(problem.settings.get("reductions"))
     solver_options = {**reductions.solver_kwargs(), **(solver_options or {})}
-    sets = build_loop_sets(problem.loop, eliminate=reductions.eliminate, **problem.settings.get("model", {}))
+    seq = dict(problem.settings.get("sequential", {})) if method == "sequential" else {}
+    # cuts valid on a box of states: only Algorithm 1 proves that its region lies inside that box
+    bounds_box = seq.pop("bounds_box", None)
+    sets = build_loop_sets(problem.loop, eliminate=reductions.eliminate, bounds_box=bounds_box,
+                           **problem.settings.get("model", {}))
     overrides = dict(problem.settings.get("global" if method == "global" else "local", {}))
     if method == "global":
         result = verify_global(sets, GlobalOptions(**overrides), solver, solver_options)
     elif method == "sequential":
-        sopts = SequentialOptions(box=problem.box, reductions=reductions, **dict(problem.settings.get("sequential", {})))
+        sopts = SequentialOptions(box=problem.box, reductions=reductions, **seq)
         result = verify_sequential(sets, sopts, solver, solver_options, progress or (lambda s: None))
     elif not problem.region:
         raise InputError(f"method {method!r} needs a region Q (problem entry 'analysis.region')")

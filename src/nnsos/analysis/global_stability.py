@@ -23,7 +23,7 @@ from nnsos.analysis.multipliers import (accumulate, free_times, identity_degree,
 from nnsos.analysis.result import AnalysisResult, decide
 from nnsos.check.certificate import check_certificate
 from nnsos.check.simulation import check_trajectories, sample_global
-from nnsos.models.semialgebraic import LoopSets
+from nnsos.models.semialgebraic import LoopSets, require_unbounded
 from nnsos.poly.affine import AffinePoly
 from nnsos.poly.basis import monomials
 from nnsos.poly.polynomial import Polynomial
@@ -72,6 +72,7 @@ def build_global_program(sets: LoopSets, opts: GlobalOptions) -> tuple[SOSProgra
 def verify_global(sets: LoopSets, opts: GlobalOptions | None = None, solver: str = "clarabel",
                   solver_options: dict | None = None) -> AnalysisResult:
     """Run the global analysis end to end: build, solve, check the certificate, simulate, decide."""
+    require_unbounded(sets)
     opts = opts or GlobalOptions()
     t0 = time.perf_counter()
     prog, v = build_global_program(sets, opts)

@@ -26,7 +26,7 @@ from nnsos.analysis.result import AnalysisResult, decide
 from nnsos.check.certificate import CertificateReport, check_certificate
 from nnsos.check.simulation import check_trajectories, sample_region
 from nnsos.analysis.reduced import reduced_lyapunov
-from nnsos.models.semialgebraic import LoopSets, SuccessorSets, with_successor
+from nnsos.models.semialgebraic import LoopSets, SuccessorSets, require_unbounded, with_successor
 from nnsos.poly.affine import AffinePoly
 from nnsos.poly.basis import monomials
 from nnsos.poly.polynomial import Polynomial
@@ -195,6 +195,7 @@ def verify_local(sets: LoopSets, opts: LocalOptions, solver: str = "clarabel", s
     ``reduced`` uses the explicit candidate Lyapunov functions of ``eq:ReducedLyapunovParam`` (method
     ``reduced``); the sublevel-set step and the ``V(zeta(0)) < gamma`` check are the same.
     """
+    require_unbounded(sets)
     sopts = solver_options or {}
     method = "local-sdp-only" if sdp_only else ("reduced" if reduced else "local")
     t0 = time.perf_counter()

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field, replace
-from functools import partial
+from functools import cached_property, partial
 from typing import Callable
 
 import numpy as np
@@ -22,7 +22,7 @@ from nnsos.analysis.line_search import Evaluator, bisection
 from nnsos.analysis.reductions import Reductions
 from nnsos.analysis.result import AnalysisResult, decide
 from nnsos.analysis.sequential_sdp import FAMILIES, SequentialSDP, box_moments, build_sequential_sdp
-from nnsos.check.certificate import CertificateReport, check_certificate
+from nnsos.check.certificate import CertificateReport, check_certificate, proven_point
 from nnsos.check.simulation import check_trajectories, sample_region
 from nnsos.models.semialgebraic import LoopSets
 from nnsos.poly.polynomial import Polynomial
@@ -62,8 +62,15 @@ class Step:
     report: CertificateReport
 
     def value(self, expr) -> Polynomial:
-        """A handle's value: fixed polynomials pass through, affine ones are evaluated at the solution."""
-        return expr if isinstance(expr, Polynomial) else self.solution.value(expr)
+        """A handle's value: fixed polynomials pass through, affine ones are evaluated at the proven point
+        (non-negative scalars clipped, multiplier Gram blocks lifted: what the check proved, so the multipliers
+        problem B fixes are provably non-negative)."""
+        return expr if isinstance(expr, Polynomial) else expr.value(self.point)
+
+    @cached_property
+    def point(self) -> np.ndarray:
+        """The decision vector the check proved (:func:`~nnsos.check.certificate.proven_point`)."""
+        return proven_point(self.sdp.program, self.solution.x)
 
     def sigma_q(self) -> Polynomial:
         """``sigma_q`` of this step as a polynomial."""
@@ -195,7 +202,8 @@ def _iterate(run: _Runner, sq: Polynomial, opts: SequentialOptions, trace: Trace
     t0 = time.perf_counter()
     for it in range(1, opts.max_iter + 1):
         step_a = run.search("A", {"sigma_q": best.sigma_q()}, alpha_b, best, f"iter {it} A")
-        kw_b = {"fixed": (step_a.value(step_a.sdp.m_V), step_a.value(step_a.sdp.m_Q)),
+        kw_b = {"fixed": (step_a.value(step_a.sdp.m_V), step_a.value(step_a.sdp.m_Q),
+                          [step_a.value(c) for c in step_a.sdp.m_box]),
                 "previous": (step_a.sigma_q(), step_a.alpha)}
         out_of_time = run.expired()
         step_b = None if out_of_time else run.search("B", kw_b, step_a.alpha, None, f"iter {it} B")
@@ -249,6 +257,9 @@ def verify_sequential(sets: LoopSets, opts: SequentialOptions, solver: str = "cl
     extra = {"sequential": {"message": msg, "sdps": trace.sdps, "statuses": trace.statuses,
                             "iterations": [{k: (v if not isinstance(v, Polynomial) else None) for k, v in rec.items()
                                             if not k.startswith("sigma_q")} for rec in trace.iterations]}}
+    if sets.valid_box is not None:
+        extra["sequential"]["bounds_box"] = {"lo": sets.valid_box[0].tolist(), "hi": sets.valid_box[1].tolist(),
+                                             "cuts": sum(":cut" in t for t in sets.g_tags)}
     if best is None:
         return AnalysisResult("not_certified", msg, "sequential", solver, "none", {"sound": False,
                               "residual_max": None, "gram_min_eig": None, "simulation_violations": None},

@@ -13,9 +13,16 @@ Both are instances of ``eq:OptimProblemFormulationInvariantLocalAsymptoticStabil
 
       q(x+) - m_Q(x) q(x) - sum_i mu_i(x) g_i - sum_j r_j h_j   is SOS,   m_Q SOS;
 
+* inside the valid box of cuts (only when ``sets.valid_box`` is set, see :mod:`nnsos.models.bounds`), for each
+  state ``k``::
+
+      (x_k - lo_k)(hi_k - x_k) - c_k q(x)   is SOS,   c_k >= 0,
+
+  so ``Q`` lies in the box where the cuts among the ``g_i`` hold;
 * problem **A** (``eq:SDPFormulationInvariantLocalAsymptoticStabilityProbA``): ``sigma_q`` fixed, the
-  multipliers ``m_V, m_Q`` free; problem **B** (``eq:SDPFormulationInvariantLocalAsymptoticStabilityProbB``):
-  ``m_V, m_Q`` fixed to A's values, ``sigma_q`` free (SOS without constant, so ``sigma_q(0) = 0``) and
+  multipliers ``m_V, m_Q`` (and ``c_k``) free; problem **B**
+  (``eq:SDPFormulationInvariantLocalAsymptoticStabilityProbB``): ``m_V, m_Q`` (and ``c_k``) fixed to A's values
+  (at the point the check proved), ``sigma_q`` free (SOS without constant, so ``sigma_q(0) = 0``) and
   ``eq:InvariantLocalAsymptoticStabilityQbSupersetConstraint``: ``sigma_q^A - sigma_q - c (alpha^A -
   sigma_q^A)`` SOS with ``c >= 0`` (so ``Q^A`` is contained in ``Q^B``).
 
@@ -55,6 +62,7 @@ class SequentialSDP:
     sigma_q: AffinePoly | Polynomial
     m_V: AffinePoly | Polynomial
     m_Q: AffinePoly | Polynomial
+    m_box: list[AffinePoly | Polynomial]
 
 
 def sigma_q_basis(nz: int, n: int, kind: str) -> np.ndarray:
@@ -78,12 +86,13 @@ def _remainder(prog: SOSProgram, identity: AffinePoly, name: str, reductions: Re
 
 
 def build_sequential_sdp(sets: LoopSets, alpha: float, lyapunov_degree: int, *, sigma_q: Polynomial | None = None,
-                         fixed: tuple[Polynomial, Polynomial] | None = None, sigma_q_kind: str = "quadratic",
+                         fixed: tuple[Polynomial, Polynomial, list[Polynomial]] | None = None,
+                         sigma_q_kind: str = "quadratic",
                          previous: tuple[Polynomial, float] | None = None, eq_degree: int = 0,
                          grow: tuple[tuple[np.ndarray, np.ndarray], float | None] | None = None,
                          families: frozenset[str] = frozenset(FAMILIES),
                          reductions: Reductions = Reductions()) -> SequentialSDP:
-    """Problem A (``sigma_q`` given, ``fixed`` None) or problem B (``fixed = (m_V, m_Q)``, ``previous =
+    """Problem A (``sigma_q`` given, ``fixed`` None) or problem B (``fixed = (m_V, m_Q, m_box)``, ``previous =
     (sigma_q^A, alpha^A)``) at level ``alpha``.
 
     ``eq_degree`` is the degree (in ``x``) of the multipliers of the equalities ``h``: 0 (constants, measured
@@ -114,8 +123,9 @@ def build_sequential_sdp(sets: LoopSets, alpha: float, lyapunov_degree: int, *, 
         s_mat = prog.sos_poly(monomials(nz, 1, 1, state), "S")[0] if "xSx_times_q" in families else None
         m_v = accumulate(taus + [s_mat], prog)
         m_q, _ = prog.sos_poly(monomials(nz, 1, 0, state), "m_Q")
+        m_box = [] if sets.valid_box is None else [prog.scalar(f"c_box{k}", nonneg=True) for k in state]
     else:
-        m_v, m_q = fixed
+        m_v, m_q, m_box = fixed
     dq = (m_v * q) if fixed is None else (q * m_v)
     target = max(identity_degree(lhs), identity_degree(dq))
     terms = [dq]
@@ -135,6 +145,11 @@ def build_sequential_sdp(sets: LoopSets, alpha: float, lyapunov_degree: int, *, 
     bterms += [sos_times(prog, gij, min(tb, 4), mult, no_constant=False, name=f"mu_g{i}g{j}") for i, j, gij in pairs]
     bar = bar_lhs - accumulate(bterms, prog)
     _remainder(prog, bar, "invariance", reductions)
+    if sets.valid_box is not None:
+        lo, hi = sets.valid_box
+        for k, c_k in zip(state, m_box):
+            face = (zv[k] - float(lo[k])) * (float(hi[k]) - zv[k])
+            _remainder(prog, face - (c_k * q if fixed is None else q * c_k), f"in_box_{sets.names[k]}", reductions)
     if previous is not None:
         sq_a, alpha_a = previous
         # the multiplier of alpha^A - sigma_q^A must vanish at 0 (the identity is 0 there): x^T C x
@@ -147,7 +162,7 @@ def build_sequential_sdp(sets: LoopSets, alpha: float, lyapunov_degree: int, *, 
             prog.minimize(integral)
         else:
             prog.add_nonneg(bound - integral, "grow")
-    return SequentialSDP(prog, v, sq, m_v, m_q)
+    return SequentialSDP(prog, v, sq, m_v, m_q, m_box)
 
 
 def box_moments(exps: np.ndarray, lo: np.ndarray, hi: np.ndarray, n: int) -> np.ndarray:

@@ -26,7 +26,7 @@ import numpy as np
 
 from nnsos.poly.basis import contains_rows, gram_support
 from nnsos.poly.polynomial import Polynomial, unique_rows
-from nnsos.sos.program import SOSProgram, smat
+from nnsos.sos.program import SOSProgram, smat, svec_indices
 
 EPS = float(np.finfo(float).eps)
 DEPTH = 64  # allowance for the multiplications along one product chain (degree, compositions)
@@ -115,8 +115,18 @@ def _lifted_values(program: SOSProgram, x: np.ndarray) -> tuple[np.ndarray, dict
                 q = q.copy()
                 q[live, live] += t
                 lifts[blk.name] = lifts.get(blk.name, 0.0) + t
+                rows, cols = svec_indices(blk.size)
+                diag = np.flatnonzero(rows == cols)  # svec keeps diagonal entries unscaled: x matches q exactly
+                x[blk.offset + diag[live]] += t
         grams[blk.id] = q
     return x, grams, lifts, mult_min
+
+
+def proven_point(program: SOSProgram, x: np.ndarray) -> np.ndarray:
+    """The decision vector :func:`check_certificate` proves things about: non-negative scalars clipped at 0 and
+    multiplier Gram blocks lifted by their reported shifts. Values handed on (e.g. Algorithm 1's fixed
+    multipliers) must come from this point, not from the solver's, so that they are provably non-negative."""
+    return _lifted_values(program, np.asarray(x, dtype=float))[0]
 
 
 def _residual_matrix(basis: np.ndarray, exps: np.ndarray, mags: np.ndarray) -> np.ndarray:

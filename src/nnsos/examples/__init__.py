@@ -76,7 +76,11 @@ def mpc_problem(epochs: int = 2000, samples_grid: int = 250, sequential: dict | 
 
     # the pair products g_i g_j let the certificate follow neurons switching: without them Algorithm 1 stops at
     # the activation region of the origin (certified 1.85 of its 1.96 in the box), with them it reaches past it
-    seq = {"sigma_q": "quartic_sparse", "families": FAMILIES + ("g_pairs",), **(sequential or {})}
+    # degree-2 multipliers on the equalities let the pair products act (without them facial reduction finds most
+    # pair multipliers forced to zero), and ReLU chords over a box around the MPC feasible set tighten the
+    # relaxation where neurons switch; Algorithm 1 proves its region stays inside that box
+    seq = {"sigma_q": "quartic_sparse", "families": FAMILIES + ("g_pairs",), "eq_degree": 2,
+           "bounds_box": (np.array([-3.0, -1.5]), np.array([3.0, 1.5])), **(sequential or {})}
     name = "mpc" if tuple(hidden) == (5, 5) else "mpc_" + "x".join(str(h) for h in hidden)
     return Problem(name, loop, "sequential", region=[q], box=box,
                    settings={"sequential": seq, "local": {"lyapunov_degree": 2, "multiplier_degree": 4}},

@@ -30,7 +30,7 @@ ANALYSIS_KEYS = {"method", "lyapunov_degree", "products", "samples", "steps", "r
                  "sublevel", "bisection_steps", "seed", "sequential", "reductions"}
 SEQUENTIAL_KEYS = {"alpha0": float, "delta_alpha": float, "rel_tol": float, "max_iter": int, "lyapunov_degree": int,
                    "sigma_q": str, "eq_degree": int, "workers": int, "samples": int, "steps": int, "seed": int,
-                   "grow": bool, "families": list, "time_budget_s": float}
+                   "grow": bool, "families": list, "time_budget_s": float, "bounds_box": np.ndarray}
 _EXPR_OK = re.compile(r"^[\w\s.+\-*/^()]*$")
 _TOKEN = re.compile(r"\d+\.?\d*(?:[eE][+-]?\d+)?|\.\d+(?:[eE][+-]?\d+)?|[^\W\d]\w*|\*\*|[-+*/^()]")
 MAX_DEGREE = 100  # of any expression in a problem file
@@ -326,7 +326,7 @@ def _with_analysis(name: str, description: str, loop, spec: Any, states: list[st
             raise InputError(f"analysis.{key}: expected a non-negative integer, got {spec[key]!r}")
     if "lyapunov_degree" in spec and spec["lyapunov_degree"] % 2:
         raise InputError(f"analysis.lyapunov_degree: expected an even degree, got {spec['lyapunov_degree']}")
-    seq = _sequential_settings(spec.get("sequential", {}) or {})
+    seq = _sequential_settings(spec.get("sequential", {}) or {}, len(states))
     reductions = spec.get("reductions", {}) or {}
     if not isinstance(reductions, dict):
         raise InputError(f"analysis.reductions: expected a mapping of reduction names to true/false, got {reductions!r:.80}")
@@ -335,12 +335,18 @@ def _with_analysis(name: str, description: str, loop, spec: Any, states: list[st
     return Problem(name, loop, method, region, box, settings, str(description))
 
 
-def _sequential_settings(spec: Any) -> dict:
+def _sequential_settings(spec: Any, n_states: int) -> dict:
     """``analysis.sequential``: Algorithm 1 settings (``alpha0``, ``delta_alpha``, ``rel_tol``, ``max_iter``, ...)."""
     _check_keys(spec, set(SEQUENTIAL_KEYS), "analysis.sequential")
     out = {}
     for key, value in spec.items():
         kind = SEQUENTIAL_KEYS[key]
+        if kind is np.ndarray:  # bounds_box: one [lo, hi] row per state, as analysis.box
+            arr = _matrix(value, f"analysis.sequential.{key}", (n_states, 2))
+            if np.any(arr[:, 0] >= arr[:, 1]):
+                raise InputError(f"analysis.sequential.{key}: each row must be [lo, hi] with lo < hi")
+            out[key] = (arr[:, 0].copy(), arr[:, 1].copy())
+            continue
         if kind in (bool, list):
             from nnsos.analysis.sequential_sdp import FAMILIES, OPTIONAL_FAMILIES
 

@@ -42,6 +42,9 @@ class Activation:
 
     name: ClassVar[str] = ""
     n_aux: ClassVar[int] = 0
+    monotone: ClassVar[bool] = False
+    """``forward`` is non-decreasing, so ``[forward(lo), forward(hi)]`` encloses the outputs over ``[lo, hi]``
+    (what :func:`nnsos.models.bounds.interval_bounds` needs)."""
 
     def forward(self, v: np.ndarray) -> np.ndarray:
         """Numeric activation, elementwise."""
@@ -60,6 +63,10 @@ class Activation:
         """Constraints in terms of the pre-activation polynomial ``v`` and output variable ``y``."""
         raise NotImplementedError
 
+    def cuts(self, v: Polynomial, y: Polynomial, lo: float, hi: float) -> list[Polynomial]:
+        """Inequalities valid on the graph only where ``lo <= v <= hi`` (none by default)."""
+        return []
+
     @property
     def is_identity(self) -> bool:
         """Identity neurons are eliminated by the closed-loop model."""
@@ -74,6 +81,7 @@ class Identity(Activation):
     """``y = v``."""
 
     name = "identity"
+    monotone = True
 
     def forward(self, v):
         return np.asarray(v, dtype=float)
@@ -93,6 +101,7 @@ class ReLU(Activation):
     """``y = max(v, 0)``: ``y >= 0, y - v >= 0, y (y - v) = 0`` (eq:SingleReLUSemialgebraicSet)."""
 
     name = "relu"
+    monotone = True
 
     def forward(self, v):
         return np.maximum(np.asarray(v, dtype=float), 0.0)
@@ -105,6 +114,14 @@ class ReLU(Activation):
     def graph(self, v, y, aux):
         return ActivationGraph([y, y - v], [y * (y - v)])
 
+    def cuts(self, v, y, lo, hi):
+        """The chord ``y <= hi (v - lo) / (hi - lo)`` of the graph over ``[lo, hi]`` (the triangle relaxation's
+        upper side); only for a neuron that may switch (``lo < 0 < hi``), where it cuts off the relaxation's
+        unbounded part."""
+        if not lo < 0.0 < hi:
+            return []
+        return [(v - lo) * (hi / (hi - lo)) - y]
+
 
 @dataclass
 class LeakyReLU(Activation):
@@ -112,6 +129,7 @@ class LeakyReLU(Activation):
 
     slope: float = 0.01
     name: ClassVar[str] = "leaky_relu"
+    monotone: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
         if not 0.0 <= _real(self.slope, "leaky_relu.slope") < 1.0:
@@ -142,6 +160,7 @@ class Saturation(Activation):
     lo: float = -1.0
     hi: float = 1.0
     name: ClassVar[str] = "saturation"
+    monotone: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
         if not _real(self.lo, "saturation.lo") < _real(self.hi, "saturation.hi"):

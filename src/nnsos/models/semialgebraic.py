@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from nnsos.errors import InputError
+from nnsos.models.bounds import interval_bounds
 from nnsos.models.loop import NeuralLoop
 from nnsos.poly.polynomial import Polynomial
 
@@ -55,6 +57,9 @@ class LoopSets:
     lambda0: np.ndarray
     kept_neurons: np.ndarray
     aux_slices: list[slice] = field(default_factory=list)
+    valid_box: tuple[np.ndarray, np.ndarray] | None = None
+    """Set when ``g`` holds cuts valid only for states in this box: a certificate must prove its region lies
+    inside it."""
 
     @property
     def nz(self) -> int:
@@ -111,7 +116,15 @@ class LoopSets:
         return out
 
 
-def build_loop_sets(loop: NeuralLoop, redundant: bool = True, normalize: bool = False, eliminate: bool = True) -> LoopSets:
+def require_unbounded(sets: LoopSets) -> None:
+    """Refuse sets whose cuts hold only on a box (``valid_box``): only Algorithm 1 proves its region lies inside."""
+    if sets.valid_box is not None:
+        raise InputError("these loop sets carry cuts valid only on a box of states (bounds_box); only the sequential "
+                         "method proves that its region lies inside that box")
+
+
+def build_loop_sets(loop: NeuralLoop, redundant: bool = True, normalize: bool = False, eliminate: bool = True,
+                    bounds_box: tuple[np.ndarray, np.ndarray] | None = None) -> LoopSets:
     """Build :class:`LoopSets`: eliminate identity neurons, shift to the equilibrium, collect ``g`` and ``h``.
 
     Parameters
@@ -128,6 +141,10 @@ def build_loop_sets(loop: NeuralLoop, redundant: bool = True, normalize: bool = 
     eliminate
         Substitute identity neurons out (default); ``False`` keeps them as lifting variables with their
         equality ``w = v`` (the reduction ``eliminate`` of :mod:`nnsos.analysis.reductions` switched off).
+    bounds_box
+        A box ``(lo, hi)`` of states: bound every pre-activation over it (:func:`~nnsos.models.bounds.interval_bounds`)
+        and add each activation's :meth:`~nnsos.models.activations.Activation.cuts` (tags ``...:cut<j>``) to
+        ``g``. They hold only inside the box, which is recorded as ``valid_box``.
     """
     w0 = loop.check_equilibrium()
     w0 = np.where(np.abs(w0) <= SNAP_TOL, 0.0, w0)
@@ -176,6 +193,7 @@ def build_loop_sets(loop: NeuralLoop, redundant: bool = True, normalize: bool = 
         v0i = 0.0 if abs(v0[i]) <= SNAP_TOL else float(v0[i])
         pre.append(_exact_zero_constant(p - v0i, f"pre-activation of {loop.neuron_names[i]}", True) + v0i)
     g, g_tags, h, h_tags = [], [], [], []
+    bounds = None if bounds_box is None else interval_bounds(loop, *bounds_box)
     for k, i in enumerate(kept):
         act = loop.activations[i]
         graph = act.graph(pre[i], w_poly[i], aux_polys[k])
@@ -187,6 +205,10 @@ def build_loop_sets(loop: NeuralLoop, redundant: bool = True, normalize: bool = 
             g_tags += [f"{label}:{act.name}:bound{j}" for j in range(len(graph.redundant))]
         h += graph.eq
         h_tags += [f"{label}:{act.name}:h{j}" for j in range(len(graph.eq))]
+        if bounds is not None:
+            cuts = act.cuts(pre[i], w_poly[i], float(bounds[0][i]), float(bounds[1][i]))
+            g += cuts
+            g_tags += [f"{label}:{act.name}:cut{j}" for j in range(len(cuts))]
     subs = list(x_polys) + [w_poly[i] for i in range(n_w)]
     xplus = [_exact_zero_constant(f.compose(subs), f"x+[{j}]", True) for j, f in enumerate(loop.F)]
     h = [_exact_zero_constant(p, f"equality {t}", True) for p, t in zip(h, h_tags)]
@@ -197,7 +219,8 @@ def build_loop_sets(loop: NeuralLoop, redundant: bool = True, normalize: bool = 
     names = list(loop.state_names) + [f"d{loop.neuron_names[i]}" for i in kept]
     for k, i in enumerate(kept):
         names += [f"d{loop.neuron_names[i]}_aux{j}" for j in range(aux_sizes[k])]
-    return LoopSets(loop, names, n, xplus, g, g_tags, h, h_tags, lambda0, kept, aux_slices)
+    box = None if bounds_box is None else tuple(np.asarray(c, dtype=float).reshape(-1) for c in bounds_box)
+    return LoopSets(loop, names, n, xplus, g, g_tags, h, h_tags, lambda0, kept, aux_slices, box)
 
 
 @dataclass

@@ -16,11 +16,19 @@ import numpy as np
 import scipy.linalg as la
 
 from nnsos.poly.basis import contains_rows, gram_support
-from nnsos.sos.program import SOSProgram
+from nnsos.sos.program import SOSProgram, smat
+
+REFINE_PASSES = 3
+"""Least-squares passes per set of movable variables (a pass that does not lower the residual ends them)."""
 
 
-def outside_rows(program: SOSProgram) -> tuple[np.ndarray, np.ndarray]:
-    """Stacked rows ``(A, b)`` (meaning ``A x = b``) of all coefficients outside their remainder's support."""
+def outside_rows(program: SOSProgram, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Stacked rows ``(A, b)`` (meaning ``A x = b``) of all coefficients outside their remainder's support.
+
+    The support is that of the remainder's *live* monomials at ``x`` (Gram rows not identically zero, e.g.
+    after facial reduction), as the certificate check reads it; the refinement never changes remainders, so
+    it stays the same.
+    """
     mats, rhs = [], []
     for con in program.constraints:
         if con.kind == "nonneg":
@@ -28,7 +36,10 @@ def outside_rows(program: SOSProgram) -> tuple[np.ndarray, np.ndarray]:
         expr = con.solver_expr(program.gram_polys)
         mask = np.ones(expr.exps.shape[0], dtype=bool)
         if con.kind == "sos":
-            mask = ~contains_rows(gram_support(con.block.basis), expr.exps)
+            blk = con.block
+            q = smat(x[blk.offset: blk.offset + blk.nsvec], blk.size)
+            live = np.any(q != 0, axis=1)
+            mask = ~contains_rows(gram_support(blk.basis[live]), expr.exps)
         if mask.any():
             a = expr.A[mask].toarray()
             full = np.zeros((a.shape[0], program.ndec))
@@ -49,25 +60,35 @@ def movable_columns(program: SOSProgram, free_only: bool) -> np.ndarray:
 
 
 def refine_free(program: SOSProgram, x: np.ndarray) -> tuple[np.ndarray, dict]:
-    """Least-norm correction of the free variables so that out-of-support rows hold to rounding level."""
-    a, b = outside_rows(program)
+    """Least-norm correction of the free variables so that out-of-support rows hold to rounding level.
+
+    Each row is scaled by its magnitude at ``x`` (``sum_j |a_ij x_j| + |b_i|``), the quantity the check's rounding
+    bound is proportional to: a row whose terms are ``1e-3`` must then cancel to ``1e-19``, not merely to the
+    ``1e-14`` that the large rows of the same least-squares problem allow. ``before``/``after`` in the returned
+    info are these relative residuals.
+    """
+    a, b = outside_rows(program, x)
     info = {"rows": int(a.shape[0]), "before": 0.0, "after": 0.0}
     if a.shape[0] == 0:
         return x, info
-    r = a @ x - b
-    info["before"] = float(np.abs(r).max(initial=0.0))
+    scale = np.abs(a) @ np.abs(x) + np.abs(b)
+    scale[scale == 0] = 1.0
+    a, b = a / scale[:, None], b / scale
+    info["before"] = info["after"] = float(np.abs(a @ x - b).max(initial=0.0))
     best = x
-    info["after"] = info["before"]
     for free_only in (True, False):
         cols = movable_columns(program, free_only)
         # a residual already at rounding level is left alone: a least-norm correction would only spread
         # tiny non-zeros over coefficients that are exactly zero now
-        if cols.size == 0 or info["after"] <= 1e-15 * max(1.0, float(np.abs(x).max())):
+        if cols.size == 0 or info["after"] <= 1e-15:
             continue
-        delta, *_ = la.lstsq(a[:, cols], -(a @ best - b))
-        x2 = best.copy()
-        x2[cols] += delta
-        after = float(np.abs(a @ x2 - b).max(initial=0.0))
-        if after < info["after"]:
+        sub = a[:, cols]
+        for _ in range(REFINE_PASSES):  # iterative refinement: each pass solves for the rounding left by the last
+            delta, *_ = la.lstsq(sub, -(a @ best - b))
+            x2 = best.copy()
+            x2[cols] += delta
+            after = float(np.abs(a @ x2 - b).max(initial=0.0))
+            if not after < info["after"]:
+                break
             best, info["after"], info["moved"] = x2, after, "free" if free_only else "all multipliers"
     return best, info
