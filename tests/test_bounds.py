@@ -9,7 +9,7 @@ import pytest
 from nnsos.analysis.global_stability import verify_global
 from nnsos.errors import InputError
 from nnsos.examples import get_example
-from nnsos.models.activations import ReLU, TanhApprox
+from nnsos.models.activations import TanhApprox
 from nnsos.models.bounds import evaluation_order, interval_bounds
 from nnsos.models.builders import feedforward_loop
 from nnsos.models.loop import NeuralLoop
@@ -43,7 +43,7 @@ def test_interval_bounds_enclose_and_are_tight(seed):
     loop = _relu_loop(seed)
     lo, hi = interval_bounds(loop, *BOX)
     pts = np.random.default_rng(seed).uniform(BOX[0], BOX[1], size=(200_000, 2))
-    corners = np.array([[a, b] for a in BOX[0][:1].tolist() + BOX[1][:1].tolist() for b in (BOX[0][1], BOX[1][1])])
+    corners = np.array([[a, b] for a in (BOX[0][0], BOX[1][0]) for b in (BOX[0][1], BOX[1][1])])
     v = _pre_activations(loop, np.vstack([pts, corners]))
     assert np.all(v.min(axis=0) >= lo) and np.all(v.max(axis=0) <= hi)
     first = np.flatnonzero(~np.any(loop.D != 0, axis=1))  # neurons reading only the state: the range is exact

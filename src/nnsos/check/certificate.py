@@ -26,7 +26,7 @@ import numpy as np
 
 from nnsos.poly.basis import contains_rows, gram_support
 from nnsos.poly.polynomial import Polynomial, unique_rows
-from nnsos.sos.program import SOSProgram, smat, svec_indices
+from nnsos.sos.program import SOSProgram, live_rows, smat, svec_indices
 
 EPS = float(np.finfo(float).eps)
 DEPTH = 64  # allowance for the multiplications along one product chain (degree, compositions)
@@ -80,14 +80,8 @@ def _eig_err(q: np.ndarray) -> float:
     return 2.0 * q.shape[0] * EPS * float(np.linalg.norm(q))
 
 
-def _live(q: np.ndarray) -> np.ndarray:
-    """Indices of the rows of ``q`` that are not identically zero (a zero row and column add nothing to
-    ``nu^T Q nu``, so PSD-ness and margins are decided on the remaining principal sub-matrix)."""
-    return np.flatnonzero(np.any(q != 0, axis=1))
-
-
 def _min_eig(q: np.ndarray) -> float:
-    live = _live(q)
+    live = live_rows(q)
     return float(np.linalg.eigvalsh(q[np.ix_(live, live)])[0]) if live.size else 0.0
 
 
@@ -106,7 +100,7 @@ def _lifted_values(program: SOSProgram, x: np.ndarray) -> tuple[np.ndarray, dict
     for blk in program.blocks:
         q = smat(x[blk.offset: blk.offset + blk.nsvec], blk.size)
         if not blk.remainder:
-            live = _live(q)
+            live = live_rows(q)
             lam = _min_eig(q)
             mult_min = lam if mult_min is None else min(mult_min, lam)
             delta = _eig_err(q)
@@ -198,7 +192,7 @@ def _gram_poly(basis: np.ndarray, q: np.ndarray) -> Polynomial:
 def _check_sos(name: str, basis: np.ndarray, q: np.ndarray, resid: Polynomial, total: Polynomial,
                counts: Polynomial) -> IdentityCheck:
     """Confinement and PSD-margin test for one SOS identity (on the monomials whose Gram rows are live)."""
-    live = _live(q)
+    live = live_rows(q)
     basis, q = basis[live], q[np.ix_(live, live)]
     bound_all = _bound(total, counts, total.exps)
     support = gram_support(basis)

@@ -312,12 +312,7 @@ def _with_analysis(name: str, description: str, loop, spec: Any, states: list[st
     if not isinstance(region_spec, list):
         raise InputError(f"analysis.region: expected a list of polynomial expressions, got {region_spec!r:.80}")
     region = [parse_polynomial(q, states, f"analysis.region[{i}]") for i, q in enumerate(region_spec)]
-    box = None
-    if "box" in spec:
-        arr = _matrix(spec["box"], "analysis.box", (len(states), 2))
-        if np.any(arr[:, 0] >= arr[:, 1]):
-            raise InputError("analysis.box: each row must be [lo, hi] with lo < hi")
-        box = (arr[:, 0], arr[:, 1])
+    box = _box(spec["box"], "analysis.box", len(states)) if "box" in spec else None
     glob = {k: spec[k] for k in ("lyapunov_degree", "products", "samples", "steps", "seed") if k in spec}
     local = {k: spec[k] for k in ("lyapunov_degree", "multiplier_degree", "sublevel", "samples", "steps",
                                   "bisection_steps", "seed") if k in spec}
@@ -335,6 +330,14 @@ def _with_analysis(name: str, description: str, loop, spec: Any, states: list[st
     return Problem(name, loop, method, region, box, settings, str(description))
 
 
+def _box(value: Any, where: str, n_states: int) -> tuple[np.ndarray, np.ndarray]:
+    """A box of states: one ``[lo, hi]`` row per state with ``lo < hi``, returned as ``(lo, hi)``."""
+    arr = _matrix(value, where, (n_states, 2))
+    if np.any(arr[:, 0] >= arr[:, 1]):
+        raise InputError(f"{where}: each row must be [lo, hi] with lo < hi")
+    return arr[:, 0].copy(), arr[:, 1].copy()
+
+
 def _sequential_settings(spec: Any, n_states: int) -> dict:
     """``analysis.sequential``: Algorithm 1 settings (``alpha0``, ``delta_alpha``, ``rel_tol``, ``max_iter``, ...)."""
     _check_keys(spec, set(SEQUENTIAL_KEYS), "analysis.sequential")
@@ -342,10 +345,7 @@ def _sequential_settings(spec: Any, n_states: int) -> dict:
     for key, value in spec.items():
         kind = SEQUENTIAL_KEYS[key]
         if kind is np.ndarray:  # bounds_box: one [lo, hi] row per state, as analysis.box
-            arr = _matrix(value, f"analysis.sequential.{key}", (n_states, 2))
-            if np.any(arr[:, 0] >= arr[:, 1]):
-                raise InputError(f"analysis.sequential.{key}: each row must be [lo, hi] with lo < hi")
-            out[key] = (arr[:, 0].copy(), arr[:, 1].copy())
+            out[key] = _box(value, f"analysis.sequential.{key}", n_states)
             continue
         if kind in (bool, list):
             from nnsos.analysis.sequential_sdp import FAMILIES, OPTIONAL_FAMILIES

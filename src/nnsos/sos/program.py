@@ -86,6 +86,12 @@ def svec_indices(s: int) -> tuple[np.ndarray, np.ndarray]:
     return rows, cols
 
 
+def live_rows(q: np.ndarray) -> np.ndarray:
+    """Indices of the rows of ``q`` that are not identically zero (a zero row and column add nothing to
+    ``nu^T Q nu``, so PSD-ness, margins and the Gram support are decided on the remaining principal sub-matrix)."""
+    return np.flatnonzero(np.any(q != 0, axis=1))
+
+
 def smat(v: np.ndarray, s: int) -> np.ndarray:
     """Symmetric matrix from its ``svec`` (inverse of the sqrt(2) scaling)."""
     rows, cols = svec_indices(s)
