@@ -12,9 +12,12 @@ from nnsos.examples import get_example
 from nnsos.problem import region_area, run_method
 
 VARIANTS = {
-    "default (quartic sparse sigma_q, pair products, eq_degree 2, ReLU chords on a box, 2 workers)": ({}, {}),
+    "default (quartic sparse sigma_q, Lyapunov ellipse in the feasible set, 56 pair products per search, "
+    "eq_degree 2, ReLU chords on a box, 0.5 % line searches, 2 workers)": ({}, {}),
+    "paper's initial P (P - A^T P A = I)": ({"initial_P": None}, {}),
+    "line searches to 0.1 % (rel_tol)": ({"ls_tol": None}, {}),
+    "all 561 pair products in every search": ({"pairs_keep": None}, {}),
     "no ReLU chords (bounds_box off)": ({"bounds_box": None}, {}),
-    "no ReLU chords, eq_degree 0 (the default before)": ({"bounds_box": None, "eq_degree": 0}, {}),
     "quadratic sigma_q": ({"sigma_q": "quadratic"}, {}),
     "no pair products g_i g_j": ({"families": FAMILIES, "bounds_box": None, "eq_degree": 0}, {}),
     "B objective on (grow: least integral of sigma_q)": ({"grow": True}, {}),

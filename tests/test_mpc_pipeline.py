@@ -183,8 +183,9 @@ def test_full_size_run():
 
 @pytest.mark.slow
 def test_full_mpc_example_algorithm1():
-    """The full example (about 18 minutes): LAS with a quartic sigma_q inside the chords' box, checked regions
-    that never shrink, and at least 90 % of the MPC feasible set's area (measured: 94 %)."""
+    """The full example (about 6 minutes): LAS with a quartic sigma_q inside the chords' box, checked regions
+    that never shrink, and at least 98 % of the MPC feasible set's area (measured: 100.0 %, Algorithm 1 in under
+    3 minutes)."""
     from nnsos.examples import mpc_problem
     from nnsos.problem import run_problem
 
@@ -196,7 +197,7 @@ def test_full_mpc_example_algorithm1():
     assert res.extra["sequential"]["regions_shrunk_points"] == 0
     assert res.extra["sequential"]["bounds_box"]["cuts"] > 0
     areas = res.extra["areas"]
-    assert areas["certified"] >= 0.9 * areas["mpc_feasible_set"]
+    assert areas["certified"] >= 0.98 * areas["mpc_feasible_set"]
 
 
 def test_training_without_torch_says_how_to_install(monkeypatch, tmp_path):

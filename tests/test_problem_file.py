@@ -56,6 +56,9 @@ CASES = [
     (["analysis", "sequential"], {"time_budget_s": -5}, r"analysis\.sequential\.time_budget_s: expected a positive"),
     (["analysis", "sequential"], {"bounds_box": [[-1, 1]]}, r"analysis\.sequential\.bounds_box: expected shape \(2, 2\)"),
     (["analysis", "sequential"], {"bounds_box": [[1, -1], [-1, 1]]}, r"bounds_box: each row must be \[lo, hi\]"),
+    (["analysis", "sequential"], {"initial_P": [1, 0]}, r"analysis\.sequential\.initial_P: expected shape \(2, 2\)"),
+    (["analysis", "sequential"], {"pairs_keep": 0}, r"analysis\.sequential\.pairs_keep: expected a positive int"),
+    (["analysis", "sequential"], {"ls_tol": -0.1}, r"analysis\.sequential\.ls_tol: expected a positive float"),
 ]
 
 
@@ -72,8 +75,11 @@ def test_explicit_plant_and_region():
 
 def test_reductions_and_time_budget_are_read():
     data = mutate(mutate(BASE, ["analysis", "reductions"], {"newton": False}), ["analysis", "sequential"],
-                  {"time_budget_s": 30, "bounds_box": [[-2, 2], [-1, 1.5]]})
+                  {"time_budget_s": 30, "bounds_box": [[-2, 2], [-1, 1.5]], "initial_P": [[2, 0.5], [0.5, 1]],
+                   "pairs_keep": 20, "ls_tol": 0.01})
     prob = problem_from_dict(data)
+    assert prob.settings["sequential"]["initial_P"].tolist() == [[2.0, 0.5], [0.5, 1.0]]
+    assert prob.settings["sequential"]["pairs_keep"] == 20 and prob.settings["sequential"]["ls_tol"] == 0.01
     assert prob.settings["reductions"] == {"newton": False}
     assert prob.settings["sequential"]["time_budget_s"] == 30.0
     lo, hi = prob.settings["sequential"]["bounds_box"]

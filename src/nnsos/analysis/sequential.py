@@ -16,8 +16,8 @@ from functools import cached_property, partial
 from typing import Callable
 
 import numpy as np
-import scipy.linalg as la
 
+from nnsos.analysis.initial import initial_sigma_q
 from nnsos.analysis.line_search import Evaluator, bisection
 from nnsos.analysis.reductions import Reductions
 from nnsos.analysis.result import AnalysisResult, decide
@@ -26,12 +26,21 @@ from nnsos.check.certificate import CertificateReport, check_certificate, proven
 from nnsos.check.simulation import check_trajectories, sample_region
 from nnsos.models.semialgebraic import LoopSets
 from nnsos.poly.polynomial import Polynomial
+from nnsos.sos.program import GramBlock, svec_indices
 from nnsos.sos.solution import SOSSolution
 
 
 @dataclass
 class SequentialOptions:
-    """Settings of Algorithm 1 (paper defaults: ``alpha_0 = 0.1``, ``Delta alpha_LS = 1``, 0.1 %, 15 iterations)."""
+    """Settings of Algorithm 1 (paper defaults: ``alpha_0 = 0.1``, ``Delta alpha_LS = 1``, 0.1 %, 15 iterations).
+
+    ``ls_tol`` is the relative width at which a line search stops (``None``: ``rel_tol``). ``pairs_keep`` (with
+    the ``g_pairs`` family) keeps, in each line search, only that many products ``g_i g_j``: those whose
+    multipliers carried the largest trace in the step the search starts from (a sub-family of multipliers, so
+    every certificate stays valid; the first search of problem A keeps all of them). ``initial_P`` replaces the
+    paper's initial ``P`` (``P - A_lin^T P A_lin = I``) by any ``P`` meeting the Algorithm's ENSURE clause
+    ``P - A_lin^T P A_lin > 0``, to start from a better-shaped ellipse.
+    """
 
     alpha0: float = 0.1
     delta_alpha: float = 1.0
@@ -44,6 +53,9 @@ class SequentialOptions:
     workers: int = 2
     grow: bool = False
     families: tuple[str, ...] = FAMILIES
+    pairs_keep: int | None = None
+    ls_tol: float | None = None
+    initial_P: np.ndarray | None = None
     box: tuple[np.ndarray, np.ndarray] | None = None
     reductions: Reductions = field(default_factory=Reductions)
     samples: int = 10_000
@@ -75,6 +87,19 @@ class Step:
     def sigma_q(self) -> Polynomial:
         """``sigma_q`` of this step as a polynomial."""
         return self.value(self.sdp.sigma_q)
+
+    def active_pairs(self, keep: int | None) -> frozenset[tuple[int, int]] | None:
+        """The ``keep`` products ``g_i g_j`` whose multipliers have the largest Gram trace here (``None``: all)."""
+        if keep is None or not self.sdp.pair_blocks:
+            return None
+        blocks = self.sdp.program.blocks
+
+        def trace(b: GramBlock) -> float:
+            rows, cols = svec_indices(b.size)
+            return float(self.point[b.offset + np.flatnonzero(rows == cols)].sum())
+
+        score = {ij: max(trace(blocks[k]) for k in ids) for ij, ids in self.sdp.pair_blocks.items()}
+        return frozenset(sorted(score, key=score.__getitem__, reverse=True)[:keep])
 
 
 @dataclass
@@ -155,31 +180,16 @@ class _Runner:
 
     def search(self, kind: str, kw: dict, lo: float, best: Step | None, label: str) -> Step | None:
         report = lambda a, ok: self.progress(f"{label}: alpha {a:.5g} {'feasible' if ok else 'infeasible'}")  # noqa: E731
-        return bisection(partial(self.many, kind, kw), lo, self.opts.delta_alpha, self.opts.rel_tol, best,
+        tol = self.opts.rel_tol if self.opts.ls_tol is None else self.opts.ls_tol
+        return bisection(partial(self.many, kind, kw), lo, self.opts.delta_alpha, tol, best,
                          self.pool.workers, report, self.expired)
-
-
-def initial_sigma_q(sets: LoopSets) -> tuple[Polynomial | None, str]:
-    """``x^T P x`` with ``P - A_lin^T P A_lin = I``; ``None`` with a reason if ``A_lin`` is not Schur."""
-    a = sets.loop.linearization()
-    rho = float(max(abs(np.linalg.eigvals(a)))) if a.size else 0.0
-    if rho >= 1.0 - 1e-9:
-        return None, f"the linearisation at the origin has spectral radius {rho:.10g} >= 1: no initial solution"
-    p = la.solve_discrete_lyapunov(a.T, np.eye(a.shape[0]))
-    p = 0.5 * (p + p.T)
-    zv = Polynomial.variables(sets.nz)
-    sq = Polynomial.zero(sets.nz)
-    for i in range(sets.n):
-        for j in range(sets.n):
-            sq = sq + zv[i] * zv[j] * float(p[i, j])
-    return sq, f"A_lin spectral radius {rho:.4g}"
 
 
 def algorithm1(sets: LoopSets, opts: SequentialOptions, solver: str = "clarabel", sopts: dict | None = None,
                progress: ProgressFn = lambda s: None) -> tuple[Step | None, Trace, str]:
     """Run Algorithm 1; returns the last certified step (or ``None``), the trace and a message."""
     trace = Trace()
-    sq, msg = initial_sigma_q(sets)
+    sq, msg = initial_sigma_q(sets, opts.initial_P)
     if sq is None:
         return None, trace, msg
     with Evaluator(opts.workers) as pool:
@@ -201,10 +211,11 @@ def _iterate(run: _Runner, sq: Polynomial, opts: SequentialOptions, trace: Trace
     best, alpha_b = first, alpha
     t0 = time.perf_counter()
     for it in range(1, opts.max_iter + 1):
-        step_a = run.search("A", {"sigma_q": best.sigma_q()}, alpha_b, best, f"iter {it} A")
+        kw_a = {"sigma_q": best.sigma_q(), "pairs": None if it == 1 else best.active_pairs(opts.pairs_keep)}
+        step_a = run.search("A", kw_a, alpha_b, best, f"iter {it} A")
         kw_b = {"fixed": (step_a.value(step_a.sdp.m_V), step_a.value(step_a.sdp.m_Q),
                           [step_a.value(c) for c in step_a.sdp.m_box]),
-                "previous": (step_a.sigma_q(), step_a.alpha)}
+                "previous": (step_a.sigma_q(), step_a.alpha), "pairs": step_a.active_pairs(opts.pairs_keep)}
         out_of_time = run.expired()
         step_b = None if out_of_time else run.search("B", kw_b, step_a.alpha, None, f"iter {it} B")
         out_of_time = run.expired()

@@ -63,6 +63,8 @@ class SequentialSDP:
     m_V: AffinePoly | Polynomial
     m_Q: AffinePoly | Polynomial
     m_box: list[AffinePoly | Polynomial]
+    pair_blocks: dict[tuple[int, int], list[int]]
+    """Ids of the Gram blocks of the multipliers of each product ``g_i g_j`` (decrease and invariance)."""
 
 
 def sigma_q_basis(nz: int, n: int, kind: str) -> np.ndarray:
@@ -91,6 +93,7 @@ def build_sequential_sdp(sets: LoopSets, alpha: float, lyapunov_degree: int, *, 
                          previous: tuple[Polynomial, float] | None = None, eq_degree: int = 0,
                          grow: tuple[tuple[np.ndarray, np.ndarray], float | None] | None = None,
                          families: frozenset[str] = frozenset(FAMILIES),
+                         pairs: frozenset[tuple[int, int]] | None = None,
                          reductions: Reductions = Reductions()) -> SequentialSDP:
     """Problem A (``sigma_q`` given, ``fixed`` None) or problem B (``fixed = (m_V, m_Q, m_box)``, ``previous =
     (sigma_q^A, alpha^A)``) at level ``alpha``.
@@ -132,17 +135,26 @@ def build_sequential_sdp(sets: LoopSets, alpha: float, lyapunov_degree: int, *, 
     if "sos_times_g" in families:
         terms += [sos_times(prog, gi, target, mult, name=f"sigma_g{i}") for i, gi in enumerate(sets.g)]
     terms += [free_times(prog, hk, min(target, hk.degree + eq_degree), mult, name=f"p_h{k}") for k, hk in enumerate(sets.h)]
-    pairs = pair_products(sets.g, "linear") if "g_pairs" in families else []
+    products = pair_products(sets.g, "linear") if "g_pairs" in families else []
+    products = [p for p in products if pairs is None or p[:2] in pairs]
+    pair_blocks: dict[tuple[int, int], list[int]] = {}
+
+    def pair_term(i: int, j: int, gij: Polynomial, degree: int, name: str, no_constant: bool) -> AffinePoly | None:
+        first = len(prog.blocks)
+        term = sos_times(prog, gij, degree, mult, no_constant=no_constant, name=f"{name}_g{i}g{j}")
+        pair_blocks.setdefault((i, j), []).extend(range(first, len(prog.blocks)))
+        return term
+
     # quadratic multipliers on the (quadratic) products: enough to relate two neurons, and a quartic sigma_q
     # does not multiply their number of Gram entries
-    terms += [sos_times(prog, gij, min(target, 4), mult, name=f"sigma_g{i}g{j}") for i, j, gij in pairs]
+    terms += [pair_term(i, j, gij, min(target, 4), "sigma", True) for i, j, gij in products]
     dec = lhs - accumulate(terms, prog)
     _remainder(prog, dec, "decrease", reductions)
     bar_lhs = q_next - (m_q * q if fixed is None else q * m_q)
     tb = identity_degree(bar_lhs)
     bterms = [sos_times(prog, gi, tb, mult, no_constant=False, name=f"mu_g{i}") for i, gi in enumerate(sets.g)]
     bterms += [free_times(prog, hk, min(tb, hk.degree + eq_degree), mult, name=f"r_h{k}") for k, hk in enumerate(sets.h)]
-    bterms += [sos_times(prog, gij, min(tb, 4), mult, no_constant=False, name=f"mu_g{i}g{j}") for i, j, gij in pairs]
+    bterms += [pair_term(i, j, gij, min(tb, 4), "mu", False) for i, j, gij in products]
     bar = bar_lhs - accumulate(bterms, prog)
     _remainder(prog, bar, "invariance", reductions)
     if sets.valid_box is not None:
@@ -162,7 +174,7 @@ def build_sequential_sdp(sets: LoopSets, alpha: float, lyapunov_degree: int, *, 
             prog.minimize(integral)
         else:
             prog.add_nonneg(bound - integral, "grow")
-    return SequentialSDP(prog, v, sq, m_v, m_q, m_box)
+    return SequentialSDP(prog, v, sq, m_v, m_q, m_box, pair_blocks)
 
 
 def box_moments(exps: np.ndarray, lo: np.ndarray, hi: np.ndarray, n: int) -> np.ndarray:

@@ -30,7 +30,8 @@ ANALYSIS_KEYS = {"method", "lyapunov_degree", "products", "samples", "steps", "r
                  "sublevel", "bisection_steps", "seed", "sequential", "reductions"}
 SEQUENTIAL_KEYS = {"alpha0": float, "delta_alpha": float, "rel_tol": float, "max_iter": int, "lyapunov_degree": int,
                    "sigma_q": str, "eq_degree": int, "workers": int, "samples": int, "steps": int, "seed": int,
-                   "grow": bool, "families": list, "time_budget_s": float, "bounds_box": np.ndarray}
+                   "grow": bool, "families": list, "time_budget_s": float, "bounds_box": np.ndarray,
+                   "pairs_keep": int, "ls_tol": float, "initial_P": np.ndarray}
 _EXPR_OK = re.compile(r"^[\w\s.+\-*/^()]*$")
 _TOKEN = re.compile(r"\d+\.?\d*(?:[eE][+-]?\d+)?|\.\d+(?:[eE][+-]?\d+)?|[^\W\d]\w*|\*\*|[-+*/^()]")
 MAX_DEGREE = 100  # of any expression in a problem file
@@ -344,8 +345,9 @@ def _sequential_settings(spec: Any, n_states: int) -> dict:
     out = {}
     for key, value in spec.items():
         kind = SEQUENTIAL_KEYS[key]
-        if kind is np.ndarray:  # bounds_box: one [lo, hi] row per state, as analysis.box
-            out[key] = _box(value, f"analysis.sequential.{key}", n_states)
+        if kind is np.ndarray:  # bounds_box: one [lo, hi] row per state, as analysis.box; initial_P: n x n
+            where = f"analysis.sequential.{key}"
+            out[key] = _box(value, where, n_states) if key == "bounds_box" else _matrix(value, where, (n_states,) * 2)
             continue
         if kind in (bool, list):
             from nnsos.analysis.sequential_sdp import FAMILIES, OPTIONAL_FAMILIES

@@ -1,0 +1,88 @@
+"""Initial solution of Algorithm 1 (``alg:AlternatingLocalStability``, its ENSURE clause).
+
+The Algorithm needs ``P > 0`` with ``P - A_lin^T P A_lin > 0`` and problem A feasible for ``(alpha_0, x^T P x)``.
+The paper takes ``P - A_lin^T P A_lin = I``. Any other ``P`` meeting the clause is as valid, and its shape
+matters: Algorithm 1 only grows the region, so it keeps the tilt of the first ellipse.
+:func:`inscribed_lyapunov_P` picks the largest such ellipse inside a polytope, for example the set a
+controller was designed for.
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as la
+from scipy.optimize import minimize
+
+from nnsos.errors import InputError
+from nnsos.models.semialgebraic import LoopSets
+from nnsos.poly.polynomial import Polynomial
+
+
+def initial_sigma_q(sets: LoopSets, p: np.ndarray | None = None) -> tuple[Polynomial | None, str]:
+    """``x^T P x`` with ``P - A_lin^T P A_lin = I``, or the given ``P``; ``None`` with a reason if ``A_lin`` is not
+    Schur. A given ``P`` that is not symmetric with ``P - A_lin^T P A_lin`` positive definite (the Algorithm's
+    ENSURE clause) is an :class:`~nnsos.errors.InputError`."""
+    a = sets.loop.linearization()
+    rho = float(max(abs(np.linalg.eigvals(a)))) if a.size else 0.0
+    if rho >= 1.0 - 1e-9:
+        return None, f"the linearisation at the origin has spectral radius {rho:.10g} >= 1: no initial solution"
+    if p is None:
+        p = la.solve_discrete_lyapunov(a.T, np.eye(a.shape[0]))
+    else:
+        p = np.asarray(p, dtype=float)
+        ok = p.shape == a.shape and np.allclose(p, p.T)
+        margin = float(np.linalg.eigvalsh(0.5 * (p + p.T) - a.T @ p @ a).min()) if ok else float("nan")
+        if not margin > 0:
+            raise InputError(f"initial_P must be a symmetric {a.shape[0]}x{a.shape[0]} matrix with P - A_lin^T P A_lin "
+                             f"positive definite (smallest eigenvalue {margin:.3g})")
+    p = 0.5 * (p + p.T)
+    zv = Polynomial.variables(sets.nz)
+    sq = Polynomial.zero(sets.nz)
+    for i in range(sets.n):
+        for j in range(sets.n):
+            sq = sq + zv[i] * zv[j] * float(p[i, j])
+    return sq, f"A_lin spectral radius {rho:.4g}"
+
+
+def inscribed_lyapunov_P(a_lin: np.ndarray, halfspaces: np.ndarray, margin: float = 1e-3) -> np.ndarray:
+    """``P`` of the largest ellipse ``{x^T P x <= 1}`` inside ``{x : a_i^T x <= b_i}`` with ``P - A_lin^T P A_lin
+    > 0``.
+
+    With ``X = P^{-1}``: maximise ``log det X`` subject to ``a_i^T X a_i <= b_i^2`` (the ellipse is inside each
+    half-space) and ``X - A_lin X A_lin^T >= margin tr(X) I`` (equivalent to the Lyapunov inequality for ``P``,
+    by a Schur complement). The problem is concave; it is solved with SLSQP over a Cholesky factor of ``X``.
+
+    Parameters
+    ----------
+    a_lin
+        The closed loop's linearisation at the origin (Schur stable).
+    halfspaces
+        Rows ``[a_i, b_i]`` with ``b_i > 0`` (the origin strictly inside).
+    margin
+        Relative margin of the Lyapunov inequality.
+    """
+    a_lin = np.asarray(a_lin, dtype=float)
+    h = np.asarray(halfspaces, dtype=float)
+    n = a_lin.shape[0]
+    if h.ndim != 2 or h.shape[1] != n + 1 or np.any(h[:, n] <= 0):
+        raise InputError(f"halfspaces: expected rows [a_1..a_{n}, b] with b > 0 (origin inside), got shape {h.shape}")
+    a, b = h[:, :n], h[:, n]
+    rows, cols = np.tril_indices(n)
+
+    def x_of(theta: np.ndarray) -> np.ndarray:
+        low = np.zeros((n, n))
+        low[rows, cols] = theta
+        return low @ low.T
+
+    def lyapunov(theta: np.ndarray) -> float:
+        x = x_of(theta)
+        return float(np.linalg.eigvalsh(x - a_lin @ x @ a_lin.T)[0] - margin * np.trace(x))
+
+    start = np.eye(n)[rows, cols] * 0.5 * float(np.min(b / np.linalg.norm(a, axis=1)))
+    cons = [{"type": "ineq", "fun": lambda t: b ** 2 - np.einsum("ij,jk,ik->i", a, x_of(t), a)},
+            {"type": "ineq", "fun": lyapunov}]
+    res = minimize(lambda t: -np.linalg.slogdet(x_of(t))[1], start, constraints=cons, method="SLSQP",
+                   options={"maxiter": 500, "ftol": 1e-12})
+    if not res.success or lyapunov(res.x) < -0.5 * margin * np.trace(x_of(res.x)):  # within SLSQP's tolerance
+        raise RuntimeError(f"largest Lyapunov ellipse in the polytope: SLSQP failed ({res.message})")
+    p = np.linalg.inv(x_of(res.x))
+    return 0.5 * (p + p.T)
