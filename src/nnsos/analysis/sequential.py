@@ -1,6 +1,7 @@
 """Algorithm 1 (``alg:AlternatingLocalStability``): sequential local stability analysis.
 
-Initialise from the linearisation: ``P - A_lin^T P A_lin = I``, ``sigma_q = x^T P x``, small ``alpha_0``. Then
+Initialise from the linearisation: ``P - A_lin^T P A_lin = I`` (or a given ``initial_P``, see
+:mod:`nnsos.analysis.initial`), ``sigma_q = x^T P x``, small ``alpha_0``. Then
 alternate the line searches of problem A (``sigma_q`` fixed, grow ``alpha``) and problem B (A's
 ``q``-multipliers fixed, ``sigma_q`` free, grow ``alpha``) until the relative change of ``alpha^B`` falls below
 ``rel_tol`` or ``max_iter`` iterations. A step counts as feasible only when the solver returned a point **and**
