@@ -27,7 +27,7 @@ from nnsos.check.certificate import CertificateReport, check_certificate, proven
 from nnsos.check.simulation import check_trajectories, sample_region
 from nnsos.models.semialgebraic import LoopSets
 from nnsos.poly.polynomial import Polynomial
-from nnsos.sos.program import GramBlock, svec_indices
+from nnsos.sos.program import GramBlock, smat
 from nnsos.sos.solution import SOSSolution
 
 
@@ -96,8 +96,7 @@ class Step:
         blocks = self.sdp.program.blocks
 
         def trace(b: GramBlock) -> float:
-            rows, cols = svec_indices(b.size)
-            return float(self.point[b.offset + np.flatnonzero(rows == cols)].sum())
+            return float(np.trace(smat(self.point[b.offset: b.offset + b.nsvec], b.size)))
 
         score = {ij: max(trace(blocks[k]) for k in ids) for ij, ids in self.sdp.pair_blocks.items()}
         return frozenset(sorted(score, key=score.__getitem__, reverse=True)[:keep])
