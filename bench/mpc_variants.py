@@ -16,6 +16,7 @@ VARIANTS = {
     "eq_degree 2, ReLU chords on a box, 0.5 % line searches, 2 workers)": ({}, {}),
     "paper's initial P (P - A^T P A = I)": ({"initial_P": None}, {}),
     "line searches to 0.1 % (rel_tol)": ({"ls_tol": None}, {}),
+    "line searches to 0.25 %": ({"ls_tol": 0.0025}, {}),
     "all 561 pair products in every search": ({"pairs_keep": None}, {}),
     "no ReLU chords (bounds_box off)": ({"bounds_box": None}, {}),
     "quadratic sigma_q": ({"sigma_q": "quadratic"}, {}),
@@ -35,10 +36,9 @@ def main() -> None:
         wall = time.perf_counter() - t0
         info = res.extra.get("sequential", {})
         its = info.get("iterations", [])
-        rows.append((label, res.verdict, region_area(prob, res), its[-1]["alpha_B"] if its else None,
-                     len(its), info.get("sdps"), wall))
+        rows.append((label, res.verdict, region_area(prob, res), res.region_level, len(its), info.get("sdps"), wall))
         print(f"{label}: {rows[-1][1:]}", flush=True)
-    print("\n| variant | verdict | certified area | alpha_B | iterations | SDPs | wall s |")
+    print("\n| variant | verdict | certified area | final alpha | iterations | SDPs | wall s |")
     print("|---|---|---|---|---|---|---|")
     for r in rows:
         area = f"{r[2]:.3f}" if r[2] is not None else "-"

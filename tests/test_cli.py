@@ -111,3 +111,17 @@ def test_batch_unreachable_cluster_is_exit_2(tmp_path):
     res = nnsos("batch", str(ROOT / "problems"), "--out", str(tmp_path), "--cluster", "tcp://127.0.0.1:9")
     assert res.returncode == 2 and "Traceback" not in res.stderr
     assert res.stderr.strip().splitlines()[-1].startswith("nnsos: error: batch --cluster: cannot reach a Dask scheduler")
+
+
+def test_sequential_report_tabulates_the_iterations(tmp_path):
+    res = nnsos("example", "sat1d", "--method", "sequential", "--out", str(tmp_path))
+    assert res.returncode == 0, res.stderr
+    data = json.loads((tmp_path / "result.json").read_text())
+    its = data["sequential"]["iterations"]
+    report = (tmp_path / "report.md").read_text()
+    rows = [line for line in report.splitlines() if line.startswith("| ") and line[2].isdigit()]
+    assert "## Algorithm 1" in report and len(rows) == len(its) >= 2
+    for line, rec in zip(rows, its):
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        assert int(cells[0]) == rec["iteration"] and float(cells[1]) == pytest.approx(rec["alpha_A"], rel=1e-5)
+        assert cells[2] == (f"{rec['alpha_B']:.6g}" if rec["alpha_B"] is not None else rec["note"])

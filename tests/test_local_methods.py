@@ -90,9 +90,12 @@ def test_sat1d_regions_inside_exact_roa():
 def test_sequential_records_iterations():
     r = run_method(get_example("sat1d"), "sequential")
     its = r.extra["sequential"]["iterations"]
-    assert its and all(rec["alpha_B"] >= rec["alpha_A"] * (1 - 1e-12) for rec in its)
-    alphas = [rec["alpha_B"] for rec in its]
+    done = [rec for rec in its if rec["alpha_B"] is not None]
+    assert done and all(rec["alpha_B"] >= rec["alpha_A"] * (1 - 1e-12) for rec in done)
+    alphas = [rec["alpha_B"] for rec in done]
     assert alphas == sorted(alphas)
+    # sat1d converges when A can no longer raise the level: that iteration runs no B and keeps alpha^B
+    assert "B skipped" in its[-1]["note"] and its[-1]["alpha_A"] == alphas[-1] == r.region_level
 
 
 def test_parallel_line_search_gives_sequential_result():
@@ -148,6 +151,11 @@ def test_bisection_finds_the_threshold_and_stops_on_request():
     early = bisection(evaluate, 0.5, 1.0, 1e-3, 0.5, workers=1, stop=lambda: len(asked) >= 3)
     assert len(asked) == 3 and early == max(p for p in asked if p <= 1.3)  # best point found before the stop
     assert bisection(evaluate, 0.5, 1.0, 1e-3, 0.5, stop=lambda: True) == 0.5  # nothing asked once stopped
+    asked.clear()
+    seen: list[float] = []
+    seeded = bisection(evaluate, 0.5, 1.0, 1e-3, 0.5, workers=2, known={1.5: None},
+                       report=lambda a, ok: seen.append(a))
+    assert seeded == full and 1.5 not in asked and seen[0] == 1.5  # a known answer is reported, never asked
 
 
 def test_pair_products_family_stays_sound():

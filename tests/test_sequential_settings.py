@@ -1,4 +1,4 @@
-"""Algorithm 1's initial ellipse (``initial_P``) and its pruning of pair multipliers (``pairs_keep``)."""
+"""Algorithm 1: its initial ellipse (``initial_P``), pruning of pair multipliers (``pairs_keep``) and its loop."""
 from __future__ import annotations
 
 import re
@@ -126,3 +126,61 @@ def _gram(step, block) -> np.ndarray:
     from nnsos.sos.program import smat
 
     return smat(step.point[block.offset:block.offset + block.nsvec], block.size)
+
+
+class _Step:
+    """Stand-in for a certified step: only what Algorithm 1's loop reads."""
+
+    def __init__(self, problem: str, alpha: float, sigma: str) -> None:
+        from types import SimpleNamespace
+
+        self.problem, self.alpha, self._sigma = problem, alpha, sigma
+        self.sdp = SimpleNamespace(m_V=None, m_Q=None, m_box=[], program=SimpleNamespace(sizes=dict))
+
+    def sigma_q(self) -> str:
+        return self._sigma
+
+    def value(self, expr):
+        return expr
+
+    def active_pairs(self, keep):
+        return None
+
+
+def _oracle_run():
+    """Algorithm 1's loop on an oracle: A is feasible up to 1 for the initial ``sigma_q`` and up to 1.5 for B's,
+    B up to 1.5, so iteration 2's A finds no level above alpha^B_1."""
+    from nnsos.analysis.line_search import Evaluator
+    from nnsos.analysis.sequential import SequentialOptions, Trace, _iterate, _Runner
+
+    asked: list[tuple[str, list[float]]] = []
+
+    class Oracle(_Runner):
+        def many(self, kind, kw, alphas):
+            asked.append((kind, list(alphas)))
+            self.trace.sdps += len(alphas)
+            limit = 1.0 if kind == "A" and kw["sigma_q"] == "x'Px" else 1.5
+            return [_Step(kind, a, kw["sigma_q"] if kind == "A" else "B") if a <= limit else None for a in alphas]
+
+    opts = SequentialOptions(workers=1)
+    trace = Trace()
+    run = Oracle(None, opts, "none", {}, trace, Evaluator(1), lambda s: None)
+    best, trace, msg = _iterate(run, "x'Px", opts, trace, lambda s: None)
+    return best, trace, msg, asked
+
+
+def test_alpha0_check_runs_beside_the_first_line_search_point():
+    _, _, _, asked = _oracle_run()
+    assert asked[0] == ("A", [0.1, 1.1])  # the ENSURE check at alpha_0 and alpha_0 + Delta in one call
+    assert sum(1.1 in pts for kind, pts in asked if kind == "A") == 1  # the search does not ask 1.1 again
+
+
+def test_algorithm_1_stops_when_problem_a_cannot_raise_the_level():
+    best, trace, msg, asked = _oracle_run()
+    last_b = max(i for i, (kind, _) in enumerate(asked) if kind == "B")
+    assert all(kind == "A" and min(pts) > 1.5 for kind, pts in asked[last_b + 1:])  # iteration 2: A only, above 1.5
+    assert best.problem == "B" and 1.5 * (1 - 1e-3) <= best.alpha <= 1.5
+    recs = trace.iterations
+    assert [r["iteration"] for r in recs] == [1, 2] and msg.startswith("2 iterations")
+    assert recs[1]["alpha_A"] == recs[0]["alpha_B"] == best.alpha and recs[1]["alpha_B"] is None
+    assert "B skipped" in recs[1]["note"]

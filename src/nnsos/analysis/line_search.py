@@ -38,14 +38,17 @@ class Evaluator(Generic[T]):
 
 def bisection(evaluate: Callable[[list[float]], list[T | None]], lo: float, width: float, rel_tol: float,
               best: T | None, workers: int = 1, report: Callable[[float, bool], None] = lambda a, ok: None,
-              stop: Callable[[], bool] = lambda: False) -> T | None:
+              stop: Callable[[], bool] = lambda: False, known: dict[float, T | None] | None = None) -> T | None:
     """Largest feasible point of ``[lo, lo + width]`` by bisection, ``lo`` known feasible (its result ``best``).
 
     Tries ``lo + width`` first, then halves the interval until its width is below ``rel_tol * lo``.
     ``evaluate`` answers a list of points (``None`` = infeasible); ``workers`` points are asked at a time.
-    ``stop`` (a time budget) ends the search early with the best point found so far.
+    ``stop`` (a time budget) ends the search early with the best point found so far. ``known`` holds answers
+    evaluated beforehand (e.g. beside another SDP); they are reported and not asked again.
     """
-    known: dict[float, T | None] = {}
+    known = dict(known or {})
+    for p, res in known.items():
+        report(p, res is not None)
 
     def chain(start: float, left: float) -> list[float]:
         pts, p = [start], start

@@ -4,7 +4,8 @@ Initialise from the linearisation: ``P - A_lin^T P A_lin = I`` (or a given ``ini
 :mod:`nnsos.analysis.initial`), ``sigma_q = x^T P x``, small ``alpha_0``. Then
 alternate the line searches of problem A (``sigma_q`` fixed, grow ``alpha``) and problem B (A's
 ``q``-multipliers fixed, ``sigma_q`` free, grow ``alpha``) until the relative change of ``alpha^B`` falls below
-``rel_tol`` or ``max_iter`` iterations. A step counts as feasible only when the solver returned a point **and**
+``rel_tol``, problem A finds no level above the last ``alpha^B`` (B is then skipped: it would repeat the last B
+with a stronger containment constraint), or ``max_iter`` iterations. A step counts as feasible only when the solver returned a point **and**
 the independent certificate check proved every identity of it, so each recorded region is certified on its
 own (Theorem ``thm:ValidityOptimProblemInvariantLocalAsymptoticStability``), and by construction the regions
 never shrink (checked on samples as well).
@@ -178,11 +179,12 @@ class _Runner:
         self.trace.sdps += 1
         return better or step
 
-    def search(self, kind: str, kw: dict, lo: float, best: Step | None, label: str) -> Step | None:
+    def search(self, kind: str, kw: dict, lo: float, best: Step | None, label: str,
+               known: dict[float, Step | None] | None = None) -> Step | None:
         report = lambda a, ok: self.progress(f"{label}: alpha {a:.5g} {'feasible' if ok else 'infeasible'}")  # noqa: E731
         tol = self.opts.rel_tol if self.opts.ls_tol is None else self.opts.ls_tol
         return bisection(partial(self.many, kind, kw), lo, self.opts.delta_alpha, tol, best,
-                         self.pool.workers, report, self.expired)
+                         self.pool.workers, report, self.expired, known)
 
 
 def algorithm1(sets: LoopSets, opts: SequentialOptions, solver: str = "clarabel", sopts: dict | None = None,
@@ -199,38 +201,52 @@ def algorithm1(sets: LoopSets, opts: SequentialOptions, solver: str = "clarabel"
 
 def _iterate(run: _Runner, sq: Polynomial, opts: SequentialOptions, trace: Trace, progress: ProgressFn
              ) -> tuple[Step | None, Trace, str]:
+    t0 = time.perf_counter()
+    kw_a = {"sigma_q": sq, "pairs": None}
     alpha = opts.alpha0
-    first = None
-    for _ in range(8):  # back off alpha_0 until problem A is feasible (the Algorithm's ENSURE clause)
-        first = run.one("A", {"sigma_q": sq}, alpha)
-        if first is not None:
+    # the ENSURE check at alpha_0 runs beside the first point of iteration 1's line search, alpha_0 + Delta
+    first, top = run.many("A", kw_a, [alpha, alpha + opts.delta_alpha])
+    known = {alpha + opts.delta_alpha: top}
+    for _ in range(7):  # back off alpha_0 until problem A is feasible (the Algorithm's ENSURE clause)
+        if first is not None or top is not None:
             break
         alpha *= 0.25
-    if first is None:
-        return None, trace, f"problem A infeasible for sigma_q = x^T P x down to alpha = {alpha * 4:.3g}"
-    best, alpha_b = first, alpha
-    t0 = time.perf_counter()
+        first, known = run.one("A", kw_a, alpha), {}
+    best = first or top
+    if best is None:
+        return None, trace, f"problem A infeasible for sigma_q = x^T P x down to alpha = {alpha:.3g}"
+    alpha_b = alpha
+
+    def record(it: int, step_a: Step, step_b: Step | None, note: str) -> None:
+        rec = {"iteration": it, "alpha_A": step_a.alpha, "alpha_B": step_b.alpha if step_b else None,
+               "sigma_q_A": step_a.sigma_q(), "sigma_q_B": step_b.sigma_q() if step_b else None,
+               "sdps_so_far": trace.sdps, "elapsed_s": time.perf_counter() - t0,
+               "sdp_sizes": (step_b or step_a).sdp.program.sizes()}
+        trace.iterations.append(rec | ({"note": note} if note else {}))
+        progress(f"iter {it}: alpha_A {step_a.alpha:.5g}, alpha_B {step_b.alpha if step_b else note}, "
+                 f"{trace.sdps} SDPs, {rec['elapsed_s']:.1f}s")
+
     for it in range(1, opts.max_iter + 1):
-        kw_a = {"sigma_q": best.sigma_q(), "pairs": None if it == 1 else best.active_pairs(opts.pairs_keep)}
-        step_a = run.search("A", kw_a, alpha_b, best, f"iter {it} A")
+        if it > 1:
+            kw_a, known = {"sigma_q": best.sigma_q(), "pairs": best.active_pairs(opts.pairs_keep)}, {}
+        step_a = run.search("A", kw_a, alpha_b, best, f"iter {it} A", known)
+        out_of_time = run.expired()
+        if step_a is best and best.problem == "B" and not out_of_time:
+            # no level above alpha^B_{k-1}: B would fix the multipliers B_{k-1} already fixed (those of A_{k-1}),
+            # i.e. solve B_{k-1} again with the stronger containment Q^B_{k-1} in Q instead of Q^A_{k-1}: converged
+            record(it, step_a, None, "B skipped (A found no larger level)")
+            break
         kw_b = {"fixed": (step_a.value(step_a.sdp.m_V), step_a.value(step_a.sdp.m_Q),
                           [step_a.value(c) for c in step_a.sdp.m_box]),
                 "previous": (step_a.sigma_q(), step_a.alpha), "pairs": step_a.active_pairs(opts.pairs_keep)}
-        out_of_time = run.expired()
         step_b = None if out_of_time else run.search("B", kw_b, step_a.alpha, None, f"iter {it} B")
         out_of_time = run.expired()
         if step_b is None and not out_of_time:  # B at exactly alpha^A is feasible in exact arithmetic (sigma_q = sigma_q^A)
             step_b = run.one("B", kw_b, step_a.alpha)
         if step_b is not None and opts.grow and opts.box is not None:
             step_b = run.grow(kw_b, step_b)
+        record(it, step_a, step_b, "" if step_b else "failed")
         new = step_b or step_a
-        rec = {"iteration": it, "alpha_A": step_a.alpha, "alpha_B": step_b.alpha if step_b else None,
-               "sigma_q_A": step_a.sigma_q(), "sigma_q_B": step_b.sigma_q() if step_b else None,
-               "sdps_so_far": trace.sdps, "elapsed_s": time.perf_counter() - t0,
-               "sdp_sizes": new.sdp.program.sizes()}
-        trace.iterations.append(rec)
-        progress(f"iter {it}: alpha_A {step_a.alpha:.5g}, alpha_B {rec['alpha_B'] if step_b else 'failed'}, "
-                 f"{trace.sdps} SDPs, {rec['elapsed_s']:.1f}s")
         change = (new.alpha - alpha_b) / max(alpha_b, 1e-12)
         best, alpha_b = new, new.alpha
         if out_of_time:

@@ -93,13 +93,33 @@ def write_report(result: AnalysisResult, problem: Problem, data: dict, figs: lis
     if result.region is not None:
         lines += [f"## Certified region: {{p <= {result.region_level:.6g}}}", "", "```",
                   result.region.to_string(result.region_vars, 6), "```", ""]
-    for key in ("certified_area_in_box", "areas", "comparison", "sequential"):
+    for key in ("certified_area_in_box", "areas", "comparison"):
         if key in data:
-            body = data[key] if key != "sequential" else {k: v for k, v in data[key].items() if k != "regions"}
-            lines += [f"## {key}", "", "```", json.dumps(body, indent=1)[:4000], "```", ""]
+            lines += [f"## {key}", "", "```", json.dumps(data[key], indent=1)[:4000], "```", ""]
+    if "sequential" in data:
+        lines += _sequential_section(data["sequential"])
     for f in figs:
         lines += [f"![{f.stem}]({f.name})", ""]
     path.write_text("\n".join(lines), encoding="utf-8")
+
+
+def _sequential_section(seq: dict) -> list[str]:
+    """Algorithm 1's history as a table: the levels of problems A and B per iteration, SDP counts and sizes."""
+    fmt = lambda v: f"{v:.6g}" if isinstance(v, (int, float)) else "-"  # noqa: E731
+    lines = ["## Algorithm 1", "", f"{seq.get('message', '')}; SDP statuses: "
+             + ", ".join(f"{k} {v}" for k, v in seq.get("statuses", {}).items()), "",
+             "| iteration | alpha^A | alpha^B | SDPs so far | elapsed s | variables | largest Gram block |",
+             "|---|---|---|---|---|---|---|"]
+    for rec in seq.get("iterations", []):
+        sizes = rec.get("sdp_sizes", {})
+        alpha_b = fmt(rec["alpha_B"]) if rec.get("alpha_B") is not None else rec.get("note", "failed")
+        lines.append(f"| {rec['iteration']} | {fmt(rec['alpha_A'])} | {alpha_b} | {rec['sdps_so_far']} | "
+                     f"{rec['elapsed_s']:.1f} | {sizes.get('n_vars', '-')} | {max(sizes.get('psd_blocks') or [0])} |")
+    lines.append("")
+    for key in ("bounds_box", "regions_shrunk_points"):
+        if key in seq:
+            lines += [f"- {key}: {seq[key]}"]
+    return lines + [""]
 
 
 def write_outputs(result: AnalysisResult, problem: Problem, out: Path) -> dict:
