@@ -5,10 +5,10 @@ Initialise from the linearisation: ``P - A_lin^T P A_lin = I`` (or a given ``ini
 alternate the line searches of problem A (``sigma_q`` fixed, grow ``alpha``) and problem B (A's
 ``q``-multipliers fixed, ``sigma_q`` free, grow ``alpha``) until the relative change of ``alpha^B`` falls below
 ``rel_tol``, problem A finds no level above the last ``alpha^B`` (B is then skipped: it would repeat the last B
-with a stronger containment constraint), or ``max_iter`` iterations. A step counts as feasible only when the solver returned a point **and**
-the independent certificate check proved every identity of it, so each recorded region is certified on its
-own (Theorem ``thm:ValidityOptimProblemInvariantLocalAsymptoticStability``), and by construction the regions
-never shrink (checked on samples as well).
+with a stronger containment constraint), or ``max_iter`` iterations. A step counts as feasible only when the
+solver returned a point **and** the independent certificate check proved every identity of it, so each recorded
+region is certified on its own (Theorem ``thm:ValidityOptimProblemInvariantLocalAsymptoticStability``), and by
+construction the regions never shrink (checked on samples as well).
 """
 from __future__ import annotations
 
