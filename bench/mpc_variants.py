@@ -20,6 +20,7 @@ VARIANTS = {
     "all 561 pair products in every search": ({"pairs_keep": None}, {}),
     "no ReLU chords (bounds_box off)": ({"bounds_box": None}, {}),
     "quadratic sigma_q": ({"sigma_q": "quadratic"}, {}),
+    "the paper's full quartic basis [x, x^2]": ({"sigma_q": "quartic"}, {}),
     "no pair products g_i g_j": ({"families": FAMILIES, "bounds_box": None, "eq_degree": 0}, {}),
     "B objective on (grow: least integral of sigma_q)": ({"grow": True}, {}),
 }
