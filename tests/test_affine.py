@@ -15,7 +15,7 @@ from nnsos.errors import InputError, PolynomialInvariantError
 from nnsos.poly.affine import AffinePoly
 from nnsos.poly.basis import monomials
 from nnsos.poly.polynomial import Polynomial
-from nnsos.sos.program import SOSProgram, smat
+from nnsos.sos.program import SOSProgram
 
 SETTINGS = settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -33,8 +33,7 @@ def fixed_polys(draw, n: int, max_exp: int = 2, max_terms: int = 3) -> Polynomia
 
 def gram_provider(prog: SOSProgram, x: np.ndarray):
     """Gram matrices of ``prog``'s blocks at decision vector ``x`` (as the certificate check builds them)."""
-    return lambda k: smat(x[prog.blocks[k].offset: prog.blocks[k].offset + prog.blocks[k].nsvec],
-                          prog.blocks[k].size)
+    return lambda k: prog.blocks[k].gram(x)
 
 
 def assert_paths_agree(prog: SOSProgram, expr: AffinePoly, x: np.ndarray) -> None:

@@ -115,17 +115,12 @@ def test_active_pairs_ranks_by_gram_trace():
     step, key = _attempt(sets, opts, "A", "clarabel", {}, {"sigma_q": sq}, 0.1)
     assert step is not None, key
     blocks = step.sdp.program.blocks
-    trace = {ij: max(float(np.trace(_gram(step, blocks[k]))) for k in ids)
+    trace = {ij: max(float(np.trace(blocks[k].gram(step.point))) for k in ids)
              for ij, ids in step.sdp.pair_blocks.items()}
     top = sorted(trace, key=trace.__getitem__, reverse=True)[:3]
     assert step.active_pairs(3) == frozenset(top)
     assert step.active_pairs(None) is None
 
-
-def _gram(step, block) -> np.ndarray:
-    from nnsos.sos.program import smat
-
-    return smat(step.point[block.offset:block.offset + block.nsvec], block.size)
 
 
 class _Step:

@@ -28,7 +28,6 @@ from nnsos.check.certificate import CertificateReport, check_certificate, proven
 from nnsos.check.simulation import check_trajectories, sample_region
 from nnsos.models.semialgebraic import LoopSets
 from nnsos.poly.polynomial import Polynomial
-from nnsos.sos.program import GramBlock, smat
 from nnsos.sos.solution import SOSSolution
 
 
@@ -95,11 +94,8 @@ class Step:
         if keep is None or not self.sdp.pair_blocks:
             return None
         blocks = self.sdp.program.blocks
-
-        def trace(b: GramBlock) -> float:
-            return float(np.trace(smat(self.point[b.offset: b.offset + b.nsvec], b.size)))
-
-        score = {ij: max(trace(blocks[k]) for k in ids) for ij, ids in self.sdp.pair_blocks.items()}
+        score = {ij: max(float(np.trace(blocks[k].gram(self.point))) for k in ids)
+                 for ij, ids in self.sdp.pair_blocks.items()}
         return frozenset(sorted(score, key=score.__getitem__, reverse=True)[:keep])
 
 

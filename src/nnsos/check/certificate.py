@@ -26,7 +26,7 @@ import numpy as np
 
 from nnsos.poly.basis import contains_rows, gram_support
 from nnsos.poly.polynomial import Polynomial, unique_rows
-from nnsos.sos.program import SOSProgram, live_rows, smat, svec_indices
+from nnsos.sos.program import SOSProgram, live_rows, svec_indices
 
 EPS = float(np.finfo(float).eps)
 DEPTH = 64  # allowance for the multiplications along one product chain (degree, compositions)
@@ -98,7 +98,7 @@ def _lifted_values(program: SOSProgram, x: np.ndarray) -> tuple[np.ndarray, dict
                 lifts[var.name] = float(-seg.min())
                 x[var.start: var.start + var.length] = np.maximum(seg, 0.0)
     for blk in program.blocks:
-        q = smat(x[blk.offset: blk.offset + blk.nsvec], blk.size)
+        q = blk.gram(x)
         if not blk.remainder:
             live = live_rows(q)
             lam = _min_eig(q)

@@ -32,7 +32,7 @@ import numpy as np
 
 from nnsos.poly.affine import ComposeExpr, ConstExpr, Expr, GramLeaf, LinearLeaf, MulExpr, ScaleExpr, SumExpr
 from nnsos.poly.polynomial import Polynomial
-from nnsos.sos.program import SOSProgram, smat
+from nnsos.sos.program import SOSProgram
 
 FORMAT = "nnsos-certificate-1"
 
@@ -70,8 +70,7 @@ class _Serializer:
 
     def gram(self, block_id: int) -> np.ndarray:
         """The full symmetric Gram matrix of a block at ``x``."""
-        blk = self.blocks[block_id]
-        return smat(self.x[blk.offset: blk.offset + blk.nsvec], blk.size)
+        return self.blocks[block_id].gram(self.x)
 
     def node(self, expr: Expr) -> dict:
         """One tree node (recursive; sums are flattened so deep accumulations stay shallow)."""

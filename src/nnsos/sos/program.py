@@ -47,6 +47,10 @@ class GramBlock:
         """Number of scalars in ``svec(Q)``."""
         return self.size * (self.size + 1) // 2
 
+    def gram(self, x: np.ndarray) -> np.ndarray:
+        """``Q`` at the decision vector ``x`` (full symmetric matrix)."""
+        return smat(x[self.offset: self.offset + self.nsvec], self.size)
+
 
 @dataclass(frozen=True)
 class Constraint:

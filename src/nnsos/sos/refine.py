@@ -16,7 +16,7 @@ import numpy as np
 import scipy.linalg as la
 
 from nnsos.poly.basis import contains_rows, gram_support
-from nnsos.sos.program import SOSProgram, live_rows, smat
+from nnsos.sos.program import SOSProgram, live_rows
 
 REFINE_PASSES = 3
 """Least-squares passes per set of movable variables (a pass that does not lower the residual ends them)."""
@@ -37,7 +37,7 @@ def outside_rows(program: SOSProgram, x: np.ndarray) -> tuple[np.ndarray, np.nda
         mask = np.ones(expr.exps.shape[0], dtype=bool)
         if con.kind == "sos":
             blk = con.block
-            live = live_rows(smat(x[blk.offset: blk.offset + blk.nsvec], blk.size))
+            live = live_rows(blk.gram(x))
             mask = ~contains_rows(gram_support(blk.basis[live]), expr.exps)
         if mask.any():
             a = expr.A[mask].toarray()

@@ -16,7 +16,7 @@ from nnsos.poly.polynomial import Polynomial
 from nnsos.solvers.base import SolverOptions, SolverResult, Status, get_backend
 from nnsos.sos.conic import PresolveInfeasible, presolve
 from nnsos.sos.facial import facial_reduce
-from nnsos.sos.program import GramBlock, SOSProgram, smat
+from nnsos.sos.program import GramBlock, SOSProgram
 from nnsos.sos.refine import refine_free
 
 
@@ -49,7 +49,7 @@ class SOSSolution:
     def gram(self, block: GramBlock | int) -> np.ndarray:
         """The Gram matrix of a block."""
         blk = self.program.blocks[block] if isinstance(block, int) else block
-        return smat(self.x[blk.offset: blk.offset + blk.nsvec], blk.size)
+        return blk.gram(self.x)
 
     def value(self, expr: AffinePoly) -> Polynomial:
         """Polynomial value of an affine expression at the solution."""
