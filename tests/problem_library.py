@@ -2,7 +2,7 @@
 
 Each builder returns ``(program, expected)``: an :class:`~nnsos.sos.program.SOSProgram` and an
 :class:`Expected` describing what every correct backend must report. ``expected.sound`` is ``True`` when a
-correct solve must give a certificate that :func:`~nnsos.check.certificate.check_certificate` proves,
+correct solve must give a certificate that :func:`~nnsos.sos.certificate.check_certificate` proves,
 ``False`` when no point may ever be certified (infeasible problems), and ``None`` when soundness is not
 asserted: at an optimum the binding Gram matrix is singular, so the margin test cannot pass there (certify
 a backed-off value instead, as :func:`lower_bound_certificate` does).

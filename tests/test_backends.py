@@ -6,7 +6,7 @@ import pytest
 from problem_library import (LIBRARY, dependent_rows, infeasible, nonneg_feasibility, random_sos, sos_quartic,
                              svec, x_with_grams)
 
-from nnsos.check.certificate import check_certificate
+from nnsos.sos.certificate import check_certificate
 from nnsos.errors import SolverUnavailableError
 from nnsos.solvers.base import SolverOptions, Status, available_backends, backend_names, get_backend
 from nnsos.solvers.mock_backend import (MockBackend, delegate, fixed_x, nan_x, negate_gram_diagonal, perturb,

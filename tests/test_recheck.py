@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from problem_library import x_with_grams
 
-from nnsos.check.certificate import check_certificate
+from nnsos.sos.certificate import check_certificate
 from nnsos.check.recheck import check_identity, recheck
 from nnsos.check.serialize import certificate_to_dict
 from nnsos.poly.basis import monomials

@@ -10,7 +10,7 @@ from problem_library import LIBRARY
 from nnsos.analysis.reductions import Reductions
 from nnsos.bench.common import fit_exponent, first_problem_a, markdown_table, with_settings
 from nnsos.bench.reductions import run_reductions
-from nnsos.check.certificate import check_certificate
+from nnsos.sos.certificate import check_certificate
 from nnsos.errors import InputError
 from nnsos.examples import get_example
 from nnsos.problem import run_method

@@ -1,7 +1,7 @@
 """Mathematical tests of the SOS engine: known Gram matrices, a non-SOS polynomial, the paper's Example 1
 (with its explicit SOS decomposition, checked and then tampered with), and exact lower bounds.
 
-A note on tampering: the certificate check (:mod:`nnsos.check.certificate`) absorbs an identity's residual
+A note on tampering: the certificate check (:mod:`nnsos.sos.certificate`) absorbs an identity's residual
 in the remainder Gram matrix whenever ``lambda_min(Q) > ||R||_F``; a perturbation smaller than that margin
 still *proves* the identity (``Q + R`` is PSD), so it is correctly accepted. A tampered certificate must
 be rejected when the perturbation exceeds the margin, breaks positive semidefiniteness, or leaves a
@@ -14,7 +14,7 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-from nnsos.check.certificate import check_certificate
+from nnsos.sos.certificate import check_certificate
 from nnsos.poly.affine import AffinePoly
 from nnsos.poly.basis import gram_support, monomials, newton_prune
 from nnsos.poly.polynomial import Polynomial
@@ -312,7 +312,7 @@ def test_proven_point_clips_scalars_and_lifts_multiplier_grams() -> None:
     """What Algorithm 1 hands from problem A to problem B must be what the check proved: a non-negative scalar
     at -1e-14 becomes 0, and a multiplier Gram matrix with eigenvalue -1e-13 is shifted until it is provably PSD;
     remainder blocks are left as they are."""
-    from nnsos.check.certificate import proven_point
+    from nnsos.sos.certificate import proven_point
 
     prog = SOSProgram(1, ["x"])
     (x,) = Polynomial.variables(1)

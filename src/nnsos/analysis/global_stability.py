@@ -21,7 +21,7 @@ import numpy as np
 from nnsos.analysis.multipliers import (accumulate, free_times, identity_degree, lyapunov_basis, pair_products,
                                         sos_times)
 from nnsos.analysis.result import AnalysisResult, decide
-from nnsos.check.certificate import check_certificate
+from nnsos.sos.certificate import check_certificate
 from nnsos.check.simulation import check_trajectories, sample_global
 from nnsos.models.semialgebraic import LoopSets, require_unbounded
 from nnsos.poly.affine import AffinePoly

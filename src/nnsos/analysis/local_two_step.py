@@ -23,7 +23,7 @@ import numpy as np
 from nnsos.analysis.multipliers import accumulate, free_times, identity_degree, remainder_basis, sos_times
 from nnsos.analysis.reductions import Reductions
 from nnsos.analysis.result import AnalysisResult, decide
-from nnsos.check.certificate import CertificateReport, check_certificate
+from nnsos.sos.certificate import CertificateReport, check_certificate
 from nnsos.check.simulation import check_trajectories, sample_region
 from nnsos.analysis.reduced import reduced_lyapunov
 from nnsos.models.semialgebraic import LoopSets, SuccessorSets, require_unbounded, with_successor

@@ -1,14 +1,14 @@
 """Analysis results and the verdict rule shared by all methods.
 
 A verdict of stability ("GAS" or "LAS") is only ever produced by :func:`decide`, and only when the solver
-returned a point, the independent certificate check (:mod:`nnsos.check.certificate`) proved every identity,
+returned a point, the independent certificate check (:mod:`nnsos.sos.certificate`) proved every identity,
 and the closed-loop simulation check found no violation. Everything else is ``not_certified`` with a reason.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from nnsos.check.certificate import CertificateReport
+from nnsos.sos.certificate import CertificateReport
 from nnsos.poly.polynomial import Polynomial
 from nnsos.sos.solution import SOSSolution
 

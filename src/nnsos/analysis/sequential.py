@@ -24,7 +24,7 @@ from nnsos.analysis.line_search import Evaluator, bisection
 from nnsos.analysis.reductions import Reductions
 from nnsos.analysis.result import AnalysisResult, decide
 from nnsos.analysis.sequential_sdp import FAMILIES, SequentialSDP, box_moments, build_sequential_sdp
-from nnsos.check.certificate import CertificateReport, check_certificate, proven_point
+from nnsos.sos.certificate import CertificateReport, check_certificate, proven_point
 from nnsos.check.simulation import check_trajectories, sample_region
 from nnsos.models.semialgebraic import LoopSets
 from nnsos.poly.polynomial import Polynomial
@@ -82,7 +82,7 @@ class Step:
 
     @cached_property
     def point(self) -> np.ndarray:
-        """The decision vector the check proved (:func:`~nnsos.check.certificate.proven_point`)."""
+        """The decision vector the check proved (:func:`~nnsos.sos.certificate.proven_point`)."""
         return proven_point(self.sdp.program, self.solution.x)
 
     def sigma_q(self) -> Polynomial:

@@ -30,7 +30,7 @@ from typing import Callable
 
 import numpy as np
 
-from nnsos.check.certificate import check_certificate
+from nnsos.sos.certificate import check_certificate
 from nnsos.poly.basis import monomials
 from nnsos.poly.polynomial import Polynomial
 from nnsos.solvers.base import available_backends, backend_names

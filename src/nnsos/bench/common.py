@@ -9,7 +9,7 @@ import numpy as np
 from nnsos.analysis.reductions import Reductions
 from nnsos.analysis.initial import initial_sigma_q
 from nnsos.analysis.sequential_sdp import build_sequential_sdp
-from nnsos.check.certificate import check_certificate
+from nnsos.sos.certificate import check_certificate
 from nnsos.models.semialgebraic import build_loop_sets
 from nnsos.problem import Problem
 from nnsos.sos.program import SOSProgram

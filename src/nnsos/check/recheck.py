@@ -1,11 +1,11 @@
 """``nnsos check``: re-check a saved ``result.json`` from scratch, through a code path separate from the run's.
 
 Nothing here uses :class:`~nnsos.sos.program.SOSProgram`, :class:`~nnsos.poly.affine.AffinePoly` or
-:mod:`nnsos.check.certificate`. From the ``certificate`` entry (:mod:`nnsos.check.serialize`) each identity
+:mod:`nnsos.sos.certificate`. From the ``certificate`` entry (:mod:`nnsos.check.serialize`) each identity
 is rebuilt with plain :class:`~nnsos.poly.polynomial.Polynomial` arithmetic by a small evaluator over the
 dictionaries, which also sums, per monomial, the magnitudes of all contributions and counts them (``K``), for
 the rounding-error bound ``gamma_{K + 64} * |contributions|``. The soundness rule is the one of
-:mod:`nnsos.check.certificate`, re-implemented:
+:mod:`nnsos.sos.certificate`, re-implemented:
 
 1. every Gram matrix inside an identity (``V``'s and the multipliers') must be symmetric and *proven* PSD,
    ``lambda_min(Q) - eig_err(Q) >= 0`` with ``eig_err(Q) = 2 s eps ||Q||_F`` (here and for remainders,

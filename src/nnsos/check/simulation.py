@@ -1,6 +1,6 @@
 """Falsification by simulation: does the closed loop really satisfy what the certificate claims?
 
-The certificate's polynomial identities are proven by :mod:`nnsos.check.certificate`; this module checks,
+The certificate's polynomial identities are proven by :mod:`nnsos.sos.certificate`; this module checks,
 on the *numeric* closed loop (the networks' forward passes, not their semialgebraic description), that along
 trajectories from many initial states
 

@@ -2,7 +2,7 @@
 
 ``solve_program``: program -> :func:`~nnsos.sos.conic.assemble` -> :func:`~nnsos.sos.conic.presolve` ->
 backend -> ``PresolveMap.to_full`` -> ``ConicMap.to_program`` -> :class:`SOSSolution`, whose Gram matrices
-and multiplier polynomials are what the certificate check (:mod:`nnsos.check.certificate`) re-examines.
+and multiplier polynomials are what the certificate check (:mod:`nnsos.sos.certificate`) re-examines.
 """
 from __future__ import annotations
 
