@@ -30,8 +30,7 @@ def main() -> None:
     rows = []
     for label, (seq, solver_opts, *model) in VARIANTS.items():
         prob = get_example("mpc")
-        prob.settings["sequential"] = {**prob.settings["sequential"], **seq}
-        prob.settings["model"] = model[0] if model else {}
+        prob.settings = prob.settings.updated(sequential=seq, model=model[0] if model else {})
         t0 = time.perf_counter()
         res = run_method(prob, "sequential", solver_options=solver_opts or None)
         wall = time.perf_counter() - t0

@@ -19,7 +19,8 @@ import numpy as np
 from nnsos.poly.affine import AffinePoly
 from nnsos.poly.basis import monomials
 from nnsos.poly.polynomial import Polynomial
-from nnsos.sos.program import SQRT2, SOSProgram, svec_indices
+from nnsos.solvers.standard_form import svec
+from nnsos.sos.program import SOSProgram
 
 
 @dataclass
@@ -63,12 +64,6 @@ def gram_form(basis: np.ndarray, q: np.ndarray) -> Polynomial:
     """The polynomial ``nu^T Q nu`` on ``basis``."""
     s, n = basis.shape
     return Polynomial.from_terms((basis[:, None, :] + basis[None, :, :]).reshape(s * s, n), q.ravel(), nvars=n)
-
-
-def svec(q: np.ndarray) -> np.ndarray:
-    """Our ``svec`` of a symmetric matrix (upper triangle column-major, off-diagonals times sqrt(2))."""
-    rows, cols = svec_indices(q.shape[0])
-    return np.where(rows == cols, 1.0, SQRT2) * q[rows, cols]
 
 
 def x_with_grams(program: SOSProgram, grams: dict[int, np.ndarray], base: np.ndarray | None = None) -> np.ndarray:

@@ -20,6 +20,7 @@ from typing import Callable
 
 import numpy as np
 
+from nnsos.analysis.options import LocalOptions, SequentialOptions, Settings
 from nnsos.examples import get_example
 from nnsos.examples.saturated import A as SAT_A
 from nnsos.examples.saturated import B as SAT_B
@@ -50,7 +51,7 @@ def _ball(n: int, radius: float) -> list[Polynomial]:
 
 def _problem(name: str, loop: NeuralLoop, radius: float, box: tuple[np.ndarray, np.ndarray],
              local: dict | None = None, glob: dict | None = None, description: str = "") -> Problem:
-    settings = {"global": dict(glob or {}), "local": dict(local or {}), "sequential": dict(SEQUENTIAL)}
+    settings = Settings.model_validate({"global": glob or {}, "local": local or {}, "sequential": SEQUENTIAL})
     return Problem(name, loop, "global", region=_ball(loop.n, radius), box=box, settings=settings,
                    description=description)
 
@@ -195,7 +196,7 @@ def backward_euler_unstable() -> tuple[Problem, str]:
 def counterexample() -> tuple[Problem, str]:
     """The paper's Example 1, x+ = 2x (eigenvalue 2), whose local SDP alone is feasible."""
     problem = get_example("counterexample")
-    problem.settings["sequential"] = dict(SEQUENTIAL)
+    problem.settings.sequential = SequentialOptions(**SEQUENTIAL)
     return problem, "unstable"
 
 
@@ -203,7 +204,7 @@ def counterexample() -> tuple[Problem, str]:
 def sat1d() -> tuple[Problem, str]:
     """x+ = 1.5 x - sat(x): x/2 on |x| <= 1, unstable fixed points +-2; region of attraction exactly (-2, 2)."""
     problem = get_example("sat1d")
-    problem.settings["sequential"] = dict(SEQUENTIAL)
+    problem.settings.sequential = SequentialOptions(**SEQUENTIAL)
     return problem, "LAS"
 
 
@@ -227,7 +228,7 @@ def cubic_relu() -> tuple[Problem, str]:
 def sat_lqr() -> tuple[Problem, str]:
     """Paper's saturated plant with LQR gain: A + BK Schur at 0, but x2 >= 2 is invariant (x2+ >= 1.05 x2 - 0.1)."""
     problem = get_example("sat_lqr")
-    problem.settings["sequential"] = dict(SEQUENTIAL)
+    problem.settings.sequential = SequentialOptions(**SEQUENTIAL)
     return problem, "LAS"
 
 
@@ -240,8 +241,8 @@ def sat_lqr_relu_pair() -> tuple[Problem, str]:
                             name="sat_lqr_relu_pair")
     x1s, x2s = Polynomial.variables(2)
     problem = Problem("sat_lqr_relu_pair", loop, "global", region=[1.0 - x1s * x1s / 4.0 - x2s * x2s],
-                      box=_box(4, 2), settings={"local": {"lyapunov_degree": 2, "multiplier_degree": 4},
-                                                "sequential": dict(SEQUENTIAL)})
+                      box=_box(4, 2), settings=Settings(local=LocalOptions(lyapunov_degree=2, multiplier_degree=4),
+                                                         sequential=SequentialOptions(**SEQUENTIAL)))
     return problem, "LAS"
 
 
@@ -301,7 +302,7 @@ def msd() -> tuple[Problem, str]:
     problem = get_example("msd")
     x1, x2 = Polynomial.variables(2)
     problem.region = [4.0 - x1 * x1 - x2 * x2]
-    problem.settings["sequential"] = dict(SEQUENTIAL)
+    problem.settings.sequential = SequentialOptions(**SEQUENTIAL)
     return problem, "GAS"
 
 

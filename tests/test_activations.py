@@ -10,7 +10,8 @@ from nnsos.errors import InputError
 from nnsos.models.activations import (ACTIVATIONS, Identity, LeakyReLU, ReLU, Saturation, SoftplusApprox,
                                       TanhApprox, make_activation)
 from nnsos.models.enclosures import (C_ARCTAN, C_TANH, ArctanApprox, ArctanEnclosure, SigmoidApprox,
-                                     SigmoidEnclosure, SoftplusEnclosure, TanhEnclosure, minimax_c)
+                                     SigmoidEnclosure, SoftplusEnclosure, TanhEnclosure)
+from nnsos.models.error_bounds import minimax_c
 from nnsos.models.networks import activation_spec, slope_range
 from nnsos.poly.polynomial import Polynomial
 

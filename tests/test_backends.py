@@ -4,15 +4,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from problem_library import (LIBRARY, dependent_rows, infeasible, nonneg_feasibility, random_sos, sos_quartic,
-                             svec, x_with_grams)
+                             x_with_grams)
 
 from nnsos.sos.certificate import check_certificate
 from nnsos.errors import SolverUnavailableError
 from nnsos.solvers.base import SolverOptions, Status, available_backends, backend_names, get_backend
 from nnsos.solvers.mock_backend import (MockBackend, delegate, fixed_x, nan_x, negate_gram_diagonal, perturb,
                                         status_only)
-from nnsos.sos.conic import presolve
-from nnsos.sos.program import SOSProgram, smat
+from nnsos.solvers.standard_form import presolve, smat, svec
+from nnsos.sos.program import SOSProgram
 
 REAL_BACKENDS = [name for name in backend_names() if name != "mock"]
 

@@ -6,7 +6,7 @@ from dataclasses import replace as dc_replace
 import numpy as np
 import pytest
 
-from nnsos.analysis.global_stability import verify_global
+from nnsos.analysis.global_stability import GlobalOptions, search_global
 from nnsos.errors import InputError
 from nnsos.examples import get_example
 from nnsos.models.activations import TanhApprox
@@ -90,26 +90,25 @@ def test_relu_cuts_hold_on_the_box_and_cut_the_relaxation():
     assert len(own) == 2 and all(float(g(far)[0]) >= 0 for g in own)
     assert float(sets.g[sets.g_tags.index(tag)](far)[0]) < 0
     with pytest.raises(InputError, match="bounds_box"):
-        verify_global(sets)
+        search_global(sets, GlobalOptions())
 
 
 @pytest.mark.parametrize("case", [relu_one_sided, relu_one_sided_2d])
 def test_unstable_relu_loops_are_never_certified_with_cuts(case):
     prob, _ = case()
     box = (0.5 * prob.box[0], 0.5 * prob.box[1])
-    prob = dc_replace(prob, settings={**prob.settings, "sequential": {**prob.settings["sequential"], "bounds_box": box,
-                                                                       "workers": 1}})
+    prob = dc_replace(prob, settings=prob.settings.updated(sequential={"bounds_box": box, "workers": 1}))
     assert run_method(prob, "sequential").verdict == "not_certified"
 
 
 def test_algorithm1_region_stays_inside_the_bounds_box():
     prob = get_example("sat_lqr")
     half = (np.array([-1.5, -0.5]), np.array([1.5, 0.5]))
-    seq = {**prob.settings.get("sequential", {}), "bounds_box": half, "workers": 1}
-    res = run_method(dc_replace(prob, settings={**prob.settings, "sequential": seq}), "sequential")
+    res = run_method(dc_replace(prob, settings=prob.settings.updated(sequential={"bounds_box": half, "workers": 1})),
+                     "sequential")
     assert res.verdict == "LAS", res.reason
     assert res.extra["sequential"]["bounds_box"]["lo"] == [-1.5, -0.5]
-    assert {b.name for b in res.certificates[0][1].blocks} >= {"in_box_x1", "in_box_x2"}  # containment proven
+    assert {b.name for b in res.proofs[0].program.blocks} >= {"in_box_x1", "in_box_x2"}  # containment proven
     sets = build_loop_sets(prob.loop)
     pts = np.random.default_rng(3).uniform(prob.box[0], prob.box[1], size=(200_000, 2))
     inside = sets.evaluator(res.region, res.region_vars)(pts) <= res.region_level

@@ -1,4 +1,4 @@
-"""Tests of :mod:`nnsos.sos.conic`: assembly, presolve and SDPA export."""
+"""Tests of :mod:`nnsos.sos.conic` (assembly), :mod:`nnsos.solvers.standard_form` (presolve) and SDPA export."""
 from __future__ import annotations
 
 import numpy as np
@@ -8,8 +8,10 @@ from problem_library import _poly, dependent_rows, nonneg_optimum, sos_quartic
 from nnsos.poly.affine import AffinePoly
 from nnsos.poly.basis import monomials
 from nnsos.solvers.base import Status
-from nnsos.sos.conic import PresolveInfeasible, assemble, presolve, write_sdpa
-from nnsos.sos.program import SOSProgram, smat
+from nnsos.solvers.sdpa import write_sdpa
+from nnsos.solvers.standard_form import PresolveInfeasible, presolve, smat
+from nnsos.sos.conic import assemble
+from nnsos.sos.program import SOSProgram
 
 
 # ------------------------------------------------------------------------------------------ assemble

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from nnsos.check.recheck import recheck
-from nnsos.check.serialize import certificate_to_dict
+from nnsos.sources import rebuild
 from nnsos.examples import get_example
 from nnsos.problem import run_method
 
@@ -63,10 +63,10 @@ def test_same_verdict_and_numbers(two_runs):
 
 def test_same_certificate(two_runs):
     _, r1, r2 = two_runs
-    assert [c[0] for c in r1.certificates] == [c[0] for c in r2.certificates] == ["decrease"]
-    (_, p1, x1), (_, p2, x2) = r1.certificates[0], r2.certificates[0]
+    assert list(r1.certificate) == list(r2.certificate) == ["decrease"]
+    x1, x2 = r1.proofs[0].solution.x, r2.proofs[0].solution.x
     np.testing.assert_allclose(x1, x2, rtol=TOL, atol=TOL)
-    assert_same(certificate_to_dict(p1, x1), certificate_to_dict(p2, x2), "certificate")
+    assert_same(r1.certificate, r2.certificate, "certificate")
 
 
 def test_recheck_deterministic(two_runs, tmp_path: Path):
@@ -75,7 +75,7 @@ def test_recheck_deterministic(two_runs, tmp_path: Path):
     problem, r1, _ = two_runs
     data = write_json(r1, problem, tmp_path / "result.json")
     loaded = json.loads((tmp_path / "result.json").read_text())
-    rep1 = recheck(loaded, samples=2000, seed=5, starts=3)
-    rep2 = recheck(json.loads(json.dumps(data)), samples=2000, seed=5, starts=3)
+    rep1 = recheck(loaded, samples=2000, seed=5, starts=3, rebuild=rebuild)
+    rep2 = recheck(json.loads(json.dumps(data)), samples=2000, seed=5, starts=3, rebuild=rebuild)
     assert rep1["verdict"] == rep2["verdict"] == "confirmed"
     assert_same(rep1, rep2, "recheck")

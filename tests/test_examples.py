@@ -61,7 +61,7 @@ def test_counterexample_paper_identity_holds():
 @pytest.mark.parametrize("sublevel", ["fixed", "bisection"])
 def test_counterexample_local_not_certified(sublevel):
     p = get_example("counterexample")
-    p.settings["local"]["sublevel"] = sublevel
+    p.settings.local.sublevel = sublevel
     r = run_method(p, "local")
     assert r.verdict == "not_certified"
     assert r.lyapunov is None and r.region is None

@@ -25,15 +25,8 @@ from hypothesis import strategies as st
 from nnsos.errors import InputError
 from nnsos.io.problem_file import load_problem, problem_from_dict
 from nnsos.models.activations import ACTIVATIONS
+from problem_docs import EXPLICIT, MSD, with_entry
 
-ROOT = Path(__file__).resolve().parents[1]
-MSD = yaml.safe_load((ROOT / "problems" / "msd.yaml").read_text())
-EXPLICIT = {
-    "name": "lin", "states": ["x1", "x2"], "inputs": ["u"],
-    "plant": {"type": "explicit", "dynamics": ["x1 + 0.1*x2", "1.05*x2 + 0.1*u"], "input_saturation": [-1, 1]},
-    "controller": {"layers": [{"W": [[-1.0, -2.0]], "b": [0.0], "activation": "identity"}]},
-    "analysis": {"method": "local", "region": ["1 - x1^2 - x2^2"], "box": [[-2, 2], [-2, 2]]},
-}
 BASES = [MSD, EXPLICIT]
 ENV_EXAMPLES = os.environ.get("NNSOS_FUZZ_EXAMPLES")
 CI_EXAMPLES = int(ENV_EXAMPLES or 100)
@@ -177,15 +170,6 @@ def test_fuzz_loader_many(case, fuzz_dir):
         assert_clean(problem_from_dict, case)
 
 
-def _with(base: dict, path: tuple, value) -> dict:
-    doc = copy.deepcopy(base)
-    node = doc
-    for k in path[:-1]:
-        node = node[k]
-    node[path[-1]] = value
-    return doc
-
-
 # loader bugs found by the fuzz and by probing around it: each used to escape as TypeError, OverflowError,
 # PolynomialInvariantError, RecursionError, BadZipFile, OSError, to hang (x^9^9^9), or to evaluate attribute access
 REGRESSIONS = [
@@ -214,7 +198,7 @@ REGRESSIONS = [
 @pytest.mark.parametrize("base,path,value,message", REGRESSIONS)
 def test_loader_regressions(base, path, value, message):
     with pytest.raises(InputError, match=re.escape(message)):
-        problem_from_dict(_with(base, path, value))
+        problem_from_dict(with_entry(base, path, value))
 
 
 @pytest.mark.parametrize("text,message", [("[" * 5000, "nested too deeply"), ("{a: " * 3000, "nested too deeply"),
@@ -227,7 +211,7 @@ def test_yaml_regressions(tmp_path, text, message):
 
 def test_corrupt_controller_archive(tmp_path):
     (tmp_path / "net.npz").write_bytes(b"PK\x03\x04 not really a zip archive")
-    doc = _with(MSD, ("controller",), {"file": "net.npz", "activation": "relu"})
+    doc = with_entry(MSD, ("controller",), {"file": "net.npz", "activation": "relu"})
     (tmp_path / "p.yaml").write_text(yaml.safe_dump(doc))
     with pytest.raises(InputError, match="controller.file: cannot read"):
         load_problem(tmp_path / "p.yaml")

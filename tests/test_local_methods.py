@@ -4,6 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from nnsos.analysis.options import SequentialOptions
 from nnsos.analysis.reduced import sg_terms
 from nnsos.check.simulation import converged
 from nnsos.examples import get_example
@@ -102,7 +103,7 @@ def test_parallel_line_search_gives_sequential_result():
     prob = get_example("sat1d")
     runs = {}
     for workers in (1, 2):
-        prob.settings["sequential"] = {"workers": workers}
+        prob.settings.sequential = SequentialOptions(workers=workers)
         r = run_method(prob, "sequential")
         runs[workers] = [(it["alpha_A"], it["alpha_B"]) for it in r.extra["sequential"]["iterations"]]
     assert runs[1] == runs[2]
@@ -116,7 +117,8 @@ def test_problem_file_sequential_settings():
             "controller": {"layers": [{"W": [[1.0]], "b": [0.0], "activation": "identity"}]},
             "analysis": {"method": "sequential", "box": [[-3, 3]], "sequential": {"max_iter": 3, "alpha0": 0.05}}}
     prob = problem_from_dict(base)
-    assert prob.settings["sequential"] == {"max_iter": 3, "alpha0": 0.05}
+    seq = prob.settings.sequential
+    assert seq.model_fields_set == {"max_iter", "alpha0"} and (seq.max_iter, seq.alpha0) == (3, 0.05)
     base["analysis"]["sequential"] = {"max_iter": -1}
     with pytest.raises(InputError, match=r"analysis\.sequential\.max_iter"):
         problem_from_dict(base)
@@ -165,13 +167,13 @@ def test_pair_products_family_stays_sound():
 
     families = {"families": FAMILIES + ("g_pairs",), "workers": 1, "max_iter": 3}
     ce = get_example("counterexample")
-    assert run_method(dc_replace(ce, settings={**ce.settings, "sequential": families}), "sequential").verdict == "not_certified"
+    assert run_method(dc_replace(ce, settings=ce.settings.updated(sequential=families)), "sequential").verdict == "not_certified"
     prob = get_example("sat_lqr")
-    res = run_method(dc_replace(prob, settings={**prob.settings, "sequential": families}), "sequential")
+    res = run_method(dc_replace(prob, settings=prob.settings.updated(sequential=families)), "sequential")
     assert res.verdict == "LAS", res.reason
     import re
 
-    assert any(re.fullmatch(r"sigma_g\d+g\d+", b.name) for b in res.certificates[0][1].blocks)  # pair multipliers
+    assert any(re.fullmatch(r"sigma_g\d+g\d+", b.name) for b in res.proofs[0].program.blocks)  # pair multipliers
     sets = build_loop_sets(prob.loop)
     pts = np.random.default_rng(5).uniform(prob.box[0], prob.box[1], size=(100_000, 2))
     inside = pts[_inside(res, sets, pts)][:5_000]

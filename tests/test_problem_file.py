@@ -1,39 +1,13 @@
 """Problem-file validation: every malformed entry gives an InputError naming it."""
 from __future__ import annotations
 
-import copy
-from pathlib import Path
-
 import pytest
-import yaml
 
+from nnsos.analysis.reductions import Reductions
 from nnsos.errors import InputError
 from nnsos.io.problem_file import load_problem, parse_polynomial, problem_from_dict
+from problem_docs import DELETE, EXPLICIT, MSD, with_entry
 
-ROOT = Path(__file__).resolve().parents[1]
-BASE = yaml.safe_load((ROOT / "problems" / "msd.yaml").read_text())
-
-EXPLICIT = {
-    "name": "lin", "states": ["x1", "x2"], "inputs": ["u"],
-    "plant": {"type": "explicit", "dynamics": ["x1 + 0.1*x2", "1.05*x2 + 0.1*u"], "input_saturation": [-1, 1]},
-    "controller": {"layers": [{"W": [[-1.0, -2.0]], "b": [0.0], "activation": "identity"}]},
-    "analysis": {"method": "local", "region": ["1 - x1^2 - x2^2"], "box": [[-2, 2], [-2, 2]]},
-}
-
-
-def mutate(base: dict, path: list, value) -> dict:
-    data = copy.deepcopy(base)
-    node = data
-    for key in path[:-1]:
-        node = node[key]
-    if value is DELETE:
-        del node[path[-1]]
-    else:
-        node[path[-1]] = value
-    return data
-
-
-DELETE = object()
 CASES = [
     (["plant", "A"], [[0, 1, 2], [0, 1, 2]], r"plant\.A: expected shape \(2, 2\), got \(2, 3\)"),
     (["controller", "layers", 0, "W"], [[1.0, 2.0, 3.0]], r"controller\.layers\[0\]\.W: expected shape"),
@@ -50,22 +24,22 @@ CASES = [
     (["plant", "colour"], "red", r"plant: unknown entry colour"),
     (["controller", "layers", 1, "activation"], "relu", r"last layer is the affine output layer"),
     (["name"], DELETE, r"missing required entry 'name'"),
-    (["analysis", "reductions"], {"newtn": False}, r"unknown reductions \['newtn'\]"),
-    (["analysis", "reductions"], {"facial": 0}, r"reductions \['facial'\] must be true or false"),
+    (["analysis", "reductions"], {"newtn": False}, r"analysis\.reductions: unknown entry newtn; allowed: eliminate"),
+    (["analysis", "reductions"], {"facial": 0}, r"analysis\.reductions\.facial: expected true or false, got 0"),
     (["analysis", "reductions"], ["newton"], r"analysis\.reductions: expected a mapping"),
     (["analysis", "sequential"], {"time_budget_s": -5}, r"analysis\.sequential\.time_budget_s: expected a positive"),
     (["analysis", "sequential"], {"bounds_box": [[-1, 1]]}, r"analysis\.sequential\.bounds_box: expected shape \(2, 2\)"),
     (["analysis", "sequential"], {"bounds_box": [[1, -1], [-1, 1]]}, r"bounds_box: each row must be \[lo, hi\]"),
     (["analysis", "sequential"], {"initial_P": [1, 0]}, r"analysis\.sequential\.initial_P: expected shape \(2, 2\)"),
-    (["analysis", "sequential"], {"pairs_keep": 0}, r"analysis\.sequential\.pairs_keep: expected a positive int"),
-    (["analysis", "sequential"], {"ls_tol": -0.1}, r"analysis\.sequential\.ls_tol: expected a positive float"),
+    (["analysis", "sequential"], {"pairs_keep": 0}, r"analysis\.sequential\.pairs_keep: expected an integer >= 1, got 0"),
+    (["analysis", "sequential"], {"ls_tol": -0.1}, r"analysis\.sequential\.ls_tol: expected a positive number, got -0.1"),
 ]
 
 
 @pytest.mark.parametrize("path,value,pattern", CASES)
 def test_malformed_entries(path, value, pattern):
     with pytest.raises(InputError, match=pattern):
-        problem_from_dict(mutate(BASE, path, value))
+        problem_from_dict(with_entry(MSD, path, value))
 
 
 def test_explicit_plant_and_region():
@@ -74,15 +48,16 @@ def test_explicit_plant_and_region():
 
 
 def test_reductions_and_time_budget_are_read():
-    data = mutate(mutate(BASE, ["analysis", "reductions"], {"newton": False}), ["analysis", "sequential"],
+    data = with_entry(with_entry(MSD, ["analysis", "reductions"], {"newton": False}), ["analysis", "sequential"],
                   {"time_budget_s": 30, "bounds_box": [[-2, 2], [-1, 1.5]], "initial_P": [[2, 0.5], [0.5, 1]],
                    "pairs_keep": 20, "ls_tol": 0.01})
     prob = problem_from_dict(data)
-    assert prob.settings["sequential"]["initial_P"].tolist() == [[2.0, 0.5], [0.5, 1.0]]
-    assert prob.settings["sequential"]["pairs_keep"] == 20 and prob.settings["sequential"]["ls_tol"] == 0.01
-    assert prob.settings["reductions"] == {"newton": False}
-    assert prob.settings["sequential"]["time_budget_s"] == 30.0
-    lo, hi = prob.settings["sequential"]["bounds_box"]
+    seq = prob.settings.sequential
+    assert seq.initial_P.tolist() == [[2.0, 0.5], [0.5, 1.0]]
+    assert seq.pairs_keep == 20 and seq.ls_tol == 0.01
+    assert prob.settings.reductions.to_dict() == {**Reductions().to_dict(), "newton": False}
+    assert seq.time_budget_s == 30.0 and isinstance(seq.time_budget_s, float)
+    lo, hi = seq.bounds_box
     assert lo.tolist() == [-2.0, -1.0] and hi.tolist() == [2.0, 1.5]
 
 
@@ -95,14 +70,14 @@ def test_reductions_and_time_budget_are_read():
 ])
 def test_malformed_expressions(path, value, pattern):
     with pytest.raises(InputError, match=pattern):
-        problem_from_dict(mutate(EXPLICIT, path, value))
+        problem_from_dict(with_entry(EXPLICIT, path, value))
 
 
 def test_not_an_equilibrium():
     from nnsos.errors import EquilibriumError
     from nnsos.models.semialgebraic import build_loop_sets
 
-    bad = mutate(EXPLICIT, ["controller", "layers", 0, "b"], [0.5])
+    bad = with_entry(EXPLICIT, ["controller", "layers", 0, "b"], [0.5])
     with pytest.raises(EquilibriumError, match="not an equilibrium"):
         build_loop_sets(problem_from_dict(bad).loop)
 
@@ -111,7 +86,7 @@ def test_ill_posed_implicit_network():
     from nnsos.errors import WellPosednessError
 
     with pytest.raises(WellPosednessError, match="well posed"):
-        problem_from_dict(mutate(BASE, ["plant", "ts"], 5.0))
+        problem_from_dict(with_entry(MSD, ["plant", "ts"], 5.0))
 
 
 @pytest.mark.parametrize("text", ["", "[unclosed", "just a string"])

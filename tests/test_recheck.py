@@ -17,6 +17,7 @@ from nnsos.check.serialize import certificate_to_dict
 from nnsos.poly.basis import monomials
 from nnsos.poly.polynomial import Polynomial
 from nnsos.sos.program import SOSProgram
+from nnsos.sources import rebuild
 
 FAST = ("--samples", "2000", "--starts", "3")  # tampered files: rejection must not depend on the sample count
 
@@ -92,6 +93,9 @@ def test_check_confirms_msd(msd_result, tmp_path):
     assert rep["verdict"] == "confirmed" and rep["sound"] is True
     assert rep["identities"] and all(i["sound"] for i in rep["identities"])
     assert rep["binding"]["checked"] and rep["binding"]["ok"]
+    bound = rep["loop_binding"]["decrease"]
+    assert bound["binding"]["ok"] and bound["binding"]["loop_max_difference"] == 0.0
+    assert bound["graph"]["ok"] and bound["graph"]["n_samples"] == 20_000
     assert rep["simulation"]["n_samples"] == 20_000 and rep["simulation"]["violations"] == 0
     assert rep["falsification"]["violations"] == 0
     # the independent path reproduces the run's own certificate numbers
@@ -183,14 +187,14 @@ def test_local_result_region(tmp_path):
     assert res.returncode == 0, res.stderr
     data = json.loads((tmp_path / "out" / "result.json").read_text())
     assert set(data["certificate"]) == {"local_sdp", "sublevel"}
-    rep = recheck(data, samples=3000, starts=5)
+    rep = recheck(data, samples=3000, starts=5, rebuild=rebuild)
     assert rep["verdict"] == "confirmed", rep["reason"]
     assert len(rep["identities"]) == 2 and rep["binding"]["checked"] and rep["binding"]["level"]
     assert rep["binding"]["gamma"] >= data["region"]["level"]
     # claiming a larger region than the certified sublevel set is caught
     grown = copy.deepcopy(data)
     grown["region"]["level"] = 2.0 * data["region"]["level"]
-    rep = recheck(grown, samples=3000, starts=5)
+    rep = recheck(grown, samples=3000, starts=5, rebuild=rebuild)
     assert rep["verdict"] == "rejected" and "exceeds the certified gamma" in rep["reason"]
 
 
@@ -203,7 +207,7 @@ def test_sequential_region(tmp_path):
     assert rep["binding"]["lyapunov"] and rep["binding"]["region"]  # alpha itself is not bound ...
     grown = _tampered(tmp_path / "result.json", tmp_path / "g.json",
                       lambda d: d["region"].update(level=2.0 * d["region"]["level"]))
-    rep = recheck(json.loads(grown.read_text()), samples=3000, starts=5)
+    rep = recheck(json.loads(grown.read_text()), samples=3000, starts=5, rebuild=rebuild)
     assert rep["verdict"] == "rejected"  # ... but a region beyond the true one (-2, 2) is falsified
     assert rep["simulation"]["violations"] > 0 and rep["falsification"]["violations"] > 0
 
@@ -253,3 +257,77 @@ def test_zero_gram_rows_are_not_a_defect(sigma_q, rem_q):
     data = json.loads(json.dumps(certificate_to_dict(prog, x)))
     reps = [check_identity(con, data["nvars"], "small") for con in data["constraints"]]
     assert all(r["sound"] for r in reps), [r["reason"] for r in reps]
+
+
+SAT_YAML = LOCAL_YAML.replace("name: lin_local", "name: sat_gain").replace("[[-1.0, -2.0]]", "[[{k1}, {k2}]]")
+LQR = (-1.87291616, -3.32088022)  # the paper's LQR gain of the saturated plant (examples/saturated.py)
+
+
+def test_result_without_loop_rejected(msd_result, tmp_path):
+    """result.json files from before certificates stated their loop cannot be bound: rejected, with the reason."""
+    def edit(data):
+        for cert in data["certificate"].values():
+            del cert["loop"]
+
+    bad = _tampered(msd_result, tmp_path / "old.json", edit)
+    res = nnsos("check", str(bad), "--out", str(tmp_path / "c.json"), *FAST)
+    assert res.returncode == 1, res.stderr
+    rep = json.loads((tmp_path / "c.json").read_text())
+    assert rep["sound"] is True and rep["verdict"] == "rejected"
+    assert "decrease: certificate does not state its loop" in rep["reason"]
+
+
+@pytest.fixture(scope="module")
+def sat_result(tmp_path_factory) -> tuple[Path, Path]:
+    """Loop A (LQR gain, local method) certified, and the problem file of loop B (the same plant, another gain)."""
+    tmp = tmp_path_factory.mktemp("sat")
+    file_a, file_b = tmp / "a.yaml", tmp / "b.yaml"
+    file_a.write_text(SAT_YAML.format(k1=LQR[0], k2=LQR[1]))
+    file_b.write_text(SAT_YAML.format(k1=1.2 * LQR[0], k2=LQR[1]))
+    res = nnsos("verify", str(file_a), "--out", str(tmp / "out"))
+    assert res.returncode == 0, res.stderr
+    return tmp / "out" / "result.json", file_b
+
+
+def test_sat_genuine_confirmed(sat_result, tmp_path):
+    res = nnsos("check", str(sat_result[0]), "--out", str(tmp_path / "c.json"), *FAST)
+    assert res.returncode == 0, res.stderr
+    rep = json.loads((tmp_path / "c.json").read_text())
+    assert rep["verdict"] == "confirmed" and set(rep["loop_binding"]) == {"local_sdp", "sublevel"}
+    assert all(part["binding"]["ok"] for part in rep["loop_binding"].values())
+
+
+def test_transplanted_certificate_rejected(sat_result, tmp_path):
+    """Loop A's certificate with its source pointed at loop B: the identities still hold, the binding does not."""
+    result, file_b = sat_result
+    moved = _tampered(result, tmp_path / "moved.json", lambda d: d.update(source={"file": str(file_b)}))
+    res = nnsos("check", str(moved), "--out", str(tmp_path / "c.json"), *FAST)
+    assert res.returncode == 1, res.stderr
+    rep = json.loads((tmp_path / "c.json").read_text())
+    assert rep["sound"] is True and rep["verdict"] == "rejected"
+    step1 = rep["loop_binding"]["local_sdp"]
+    assert not step1["binding"]["ok"] and "differs from the loop's" in step1["binding"]["reason"]
+    assert not step1["graph"]["ok"] and "true loop samples violate" in step1["graph"]["reason"]
+
+
+@pytest.mark.parametrize("in_entry", [True, False], ids=["entry-and-tree", "tree-only"])
+def test_changed_constraint_polynomial_rejected(sat_result, tmp_path, in_entry):
+    """One coefficient of one g_i changed (in the loop entry and consistently in the tree, or in the tree only)."""
+    def edit(data):
+        cert = data["certificate"]["local_sdp"]
+        k = next(i for i, t in enumerate(cert["loop"]["g_tags"]) if ":g" in t and len(cert["loop"]["g"][i]["coefficients"]) > 1)
+        old = copy.deepcopy(cert["loop"]["g"][k])
+        if in_entry:
+            cert["loop"]["g"][k]["coefficients"][0] += 0.05
+        stack = [c["expr"] for c in cert["constraints"]]
+        while stack:
+            node = stack.pop()
+            stack += node.get("terms", []) + ([node["term"]] if "term" in node else [])
+            if node["op"] == "mul" and node["poly"] == old:
+                node["poly"]["coefficients"][0] += 0.05
+
+    bad = _tampered(sat_result[0], tmp_path / "g.json", edit)
+    rep = recheck(json.loads(bad.read_text()), samples=2000, starts=3, rebuild=rebuild)
+    assert rep["verdict"] == "rejected"
+    why = rep["loop_binding"]["local_sdp"]["binding"]["reason"]
+    assert ("differs from the loop's" if in_entry else "mul node decrease") in why, why

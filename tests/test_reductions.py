@@ -1,8 +1,6 @@
 """Reductions (issue "Scale", item 1): each can be switched off and the verdict does not change."""
 from __future__ import annotations
 
-from dataclasses import replace
-
 import numpy as np
 import pytest
 from problem_library import LIBRARY
@@ -16,7 +14,7 @@ from nnsos.examples import get_example
 from nnsos.problem import run_method
 from nnsos.solvers.clarabel_backend import pinned_psd_entries
 from nnsos.sos.conic import assemble
-from nnsos.sos.program import svec_indices
+from nnsos.solvers.standard_form import svec_indices
 
 
 @pytest.mark.parametrize("problem", sorted(LIBRARY))
@@ -93,7 +91,7 @@ def test_reductions_settings_are_validated():
         Reductions.from_settings({"newton": "no"})
     assert Reductions.from_settings(None) == Reductions()
     assert not any(Reductions.none().to_dict().values())
-    assert replace(Reductions(), facial=False).solver_kwargs() == {"facial_reduction": False, "term_sparsity": True}
+    assert Reductions(facial=False).solver_kwargs() == {"facial_reduction": False, "term_sparsity": True}
 
 
 def test_growth_exponent_of_a_power_law():

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from nnsos.analysis.initial import initial_sigma_q, inscribed_lyapunov_P
-from nnsos.analysis.sequential_sdp import FAMILIES, build_sequential_sdp
+from nnsos.analysis.sequential_sdp import FAMILIES, SDPShape, build_problem_a
 from nnsos.errors import InputError
 from nnsos.examples import get_example
 from nnsos.models.semialgebraic import build_loop_sets
@@ -54,7 +54,7 @@ def test_initial_P_must_meet_the_ensure_clause():
     with pytest.raises(InputError, match="initial_P must be a symmetric 2x2"):
         initial_sigma_q(sets, np.eye(3))
     with pytest.raises(InputError, match="initial_P"):
-        run_method(dc_replace(prob, settings={**prob.settings, "sequential": {"initial_P": bad}}), "sequential")
+        run_method(dc_replace(prob, settings=prob.settings.updated(sequential={"initial_P": bad})), "sequential")
 
 
 def test_initial_P_starts_algorithm_1_from_that_ellipse():
@@ -64,7 +64,7 @@ def test_initial_P_starts_algorithm_1_from_that_ellipse():
     sq, _ = initial_sigma_q(sets, p0)
     assert np.allclose([sq.coefficient(e + [0] * (sets.nz - 2)) for e in ([2, 0], [1, 1], [0, 2])],
                        [p0[0, 0], 2 * p0[0, 1], p0[1, 1]])
-    res = run_method(dc_replace(prob, settings={**prob.settings, "sequential": {"initial_P": p0, "max_iter": 3}}),
+    res = run_method(dc_replace(prob, settings=prob.settings.updated(sequential={"initial_P": p0, "max_iter": 3})),
                      "sequential")
     assert res.verdict == "LAS", res.reason
     assert res.extra["sequential"]["regions_shrunk_points"] == 0 and res.checks["simulation_violations"] == 0
@@ -89,30 +89,31 @@ def test_pair_pruning_keeps_the_largest_multipliers_and_stays_sound():
     sets = build_loop_sets(prob.loop)
     sq, _ = initial_sigma_q(sets)
     fam = frozenset(FAMILIES + ("g_pairs",))
-    full = build_sequential_sdp(sets, 0.1, 2, sigma_q=sq, families=fam)
+    full = build_problem_a(sets, 0.1, sq, SDPShape(families=fam))
     assert len(full.pair_blocks) > 2
     some = sorted(full.pair_blocks)[:2]
-    part = build_sequential_sdp(sets, 0.1, 2, sigma_q=sq, families=fam, pairs=frozenset(some))
+    part = build_problem_a(sets, 0.1, sq, SDPShape(families=fam), pairs=frozenset(some))
     assert sorted(part.pair_blocks) == some
     names = {b.name for b in part.program.blocks if re.fullmatch(r"(sigma|mu)_g\d+g\d+", b.name)}
     assert names == {f"{k}_g{i}g{j}" for k in ("sigma", "mu") for i, j in some}
     settings = {"families": FAMILIES + ("g_pairs",), "pairs_keep": 1, "max_iter": 3, "workers": 1}
-    res = run_method(dc_replace(prob, settings={**prob.settings, "sequential": settings}), "sequential")
+    res = run_method(dc_replace(prob, settings=prob.settings.updated(sequential=settings)), "sequential")
     assert res.verdict == "LAS", res.reason
-    kept = [b.name for b in res.certificates[0][1].blocks if re.fullmatch(r"(sigma|mu)_g\d+g\d+", b.name)]
+    kept = [b.name for b in res.proofs[0].program.blocks if re.fullmatch(r"(sigma|mu)_g\d+g\d+", b.name)]
     assert 1 <= len(kept) <= 2, kept  # one product left, in the decrease and/or invariance identity
     ce = get_example("counterexample")
-    assert run_method(dc_replace(ce, settings={**ce.settings, "sequential": settings}), "sequential").verdict == "not_certified"
+    assert run_method(dc_replace(ce, settings=ce.settings.updated(sequential=settings)), "sequential").verdict == "not_certified"
 
 
 def test_active_pairs_ranks_by_gram_trace():
-    from nnsos.analysis.sequential import SequentialOptions, _attempt
+    from nnsos.analysis.sequential import SequentialOptions, attempt
+    from nnsos.analysis.sequential_sdp import ProblemA
 
     prob = _sat_lqr_relu_pair()
     sets = build_loop_sets(prob.loop)
     sq, _ = initial_sigma_q(sets)
     opts = SequentialOptions(families=FAMILIES + ("g_pairs",))
-    step, key = _attempt(sets, opts, "A", "clarabel", {}, {"sigma_q": sq}, 0.1)
+    step, key, _ = attempt(sets, opts, "clarabel", {}, ProblemA(sq), 0.1)
     assert step is not None, key
     blocks = step.sdp.program.blocks
     trace = {ij: max(float(np.trace(blocks[k].gram(step.point))) for k in ids)
@@ -138,6 +139,9 @@ class _Step:
     def value(self, expr):
         return expr
 
+    def frozen(self, expr):
+        return expr
+
     def active_pairs(self, keep):
         return None
 
@@ -146,21 +150,22 @@ def _oracle_run():
     """Algorithm 1's loop on an oracle: A is feasible up to 1 for the initial ``sigma_q`` and up to 1.5 for B's,
     B up to 1.5, so iteration 2's A finds no level above alpha^B_1."""
     from nnsos.analysis.line_search import Evaluator
-    from nnsos.analysis.sequential import SequentialOptions, Trace, _iterate, _Runner
+    from nnsos.analysis.sequential import SequentialOptions, Trace, iterate, Runner
 
     asked: list[tuple[str, list[float]]] = []
 
-    class Oracle(_Runner):
-        def many(self, kind, kw, alphas):
+    class Oracle(Runner):
+        def many(self, spec, alphas):
+            kind = spec.kind
             asked.append((kind, list(alphas)))
             self.trace.sdps += len(alphas)
-            limit = 1.0 if kind == "A" and kw["sigma_q"] == "x'Px" else 1.5
-            return [_Step(kind, a, kw["sigma_q"] if kind == "A" else "B") if a <= limit else None for a in alphas]
+            limit = 1.0 if kind == "A" and spec.sigma_q == "x'Px" else 1.5
+            return [_Step(kind, a, spec.sigma_q if kind == "A" else "B") if a <= limit else None for a in alphas]
 
     opts = SequentialOptions(workers=1)
     trace = Trace()
     run = Oracle(None, opts, "none", {}, trace, Evaluator(1), lambda s: None)
-    best, trace, msg = _iterate(run, "x'Px", opts, trace, lambda s: None)
+    best, trace, msg = iterate(run, "x'Px", opts, trace, lambda s: None)
     return best, trace, msg, asked
 
 

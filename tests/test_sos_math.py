@@ -19,15 +19,8 @@ from nnsos.poly.affine import AffinePoly
 from nnsos.poly.basis import gram_support, monomials, newton_prune
 from nnsos.poly.polynomial import Polynomial
 from nnsos.solvers.base import Status
-from nnsos.sos.program import SOSProgram, GramBlock, smat, svec_indices
-
-SQRT2 = float(np.sqrt(2.0))
-
-
-def svec(q: np.ndarray) -> np.ndarray:
-    """``svec`` of a symmetric matrix: upper triangle column-major, off-diagonal scaled by sqrt(2)."""
-    rows, cols = svec_indices(q.shape[0])
-    return q[rows, cols] * np.where(rows == cols, 1.0, SQRT2)
+from nnsos.solvers.standard_form import SQRT2, smat, svec
+from nnsos.sos.program import GramBlock, SOSProgram
 
 
 def put(x: np.ndarray, block: GramBlock, q: np.ndarray) -> None:

@@ -48,6 +48,14 @@ def _reported(command: Callable) -> Callable:
     return wrapper
 
 
+def _set_max_memory(value: Optional[str]) -> None:
+    """``--max-memory``: validated, then exported so that worker processes inherit it (:mod:`nnsos.sos.size`)."""
+    if value is not None:
+        from nnsos.sos.size import ENV_VAR, parse_bytes
+
+        os.environ[ENV_VAR] = str(parse_bytes(value, "--max-memory"))
+
+
 def _run(problem, method: Optional[str], solver: str, out: Optional[Path], time_limit: Optional[float]) -> None:
     from nnsos.problem import run_problem
     from nnsos.report.writer import write_outputs
@@ -80,6 +88,8 @@ METHOD = typer.Option(None, help="global | local | local-sdp-only | reduced | se
 SOLVER = typer.Option("clarabel", help="clarabel | scs | cvxopt | mosek")
 OUT = typer.Option(None, help="output folder (default results/<name>/)")
 TIME_LIMIT = typer.Option(None, help="solver time limit per SDP, seconds")
+MAX_MEMORY = typer.Option(None, help="memory limit of one SDP, e.g. 8G (default: half the available memory); "
+                          "larger programs end not_certified before they are built")
 DEBUG = typer.Option(False, help="show tracebacks")
 
 
@@ -87,8 +97,9 @@ DEBUG = typer.Option(False, help="show tracebacks")
 @_reported
 def verify(problem_file: Path = typer.Argument(..., help="problem YAML file"), method: Optional[str] = METHOD,
            solver: str = SOLVER, out: Optional[Path] = OUT, time_limit: Optional[float] = TIME_LIMIT,
-           debug: bool = DEBUG) -> None:
+           max_memory: Optional[str] = MAX_MEMORY, debug: bool = DEBUG) -> None:
     """Verify the closed loop described by a problem file."""
+    _set_max_memory(max_memory)
     from nnsos.io.problem_file import load_problem
 
     problem = load_problem(problem_file)
@@ -100,8 +111,10 @@ def verify(problem_file: Path = typer.Argument(..., help="problem YAML file"), m
 def example(name: Optional[str] = typer.Argument(None, help="example name (see --list)"),
             list_: bool = typer.Option(False, "--list", help="list the built-in examples"),
             method: Optional[str] = METHOD, solver: str = SOLVER, out: Optional[Path] = OUT,
-            time_limit: Optional[float] = TIME_LIMIT, debug: bool = DEBUG) -> None:
+            time_limit: Optional[float] = TIME_LIMIT, max_memory: Optional[str] = MAX_MEMORY,
+            debug: bool = DEBUG) -> None:
     """Run a built-in example from the paper."""
+    _set_max_memory(max_memory)
     from nnsos.examples import describe, get_example
 
     if list_ or name is None:
@@ -125,12 +138,13 @@ def check(result_file: Path = typer.Argument(..., help="result.json written by v
     from nnsos.check.recheck import recheck
     from nnsos.io.documents import load_document
     from nnsos.report.writer import jsonable
+    from nnsos.sources import rebuild
 
     data = load_document(result_file, "result file")
     if samples < 1 or starts < 0:
         raise NNSOSError(f"--samples must be positive and --starts non-negative, got {samples}, {starts}")
     t0 = time.perf_counter()
-    rep = recheck(data, samples=samples, seed=seed, starts=starts)
+    rep = recheck(data, samples=samples, seed=seed, starts=starts, rebuild=rebuild)
     console.print(f"[bold]nnsos check[/bold] {result_file}: problem {rep['problem']}, claimed {rep['claimed']} "
                   f"({rep['method']})")
     for ident in rep["identities"]:

@@ -35,6 +35,23 @@ class SolverUnavailableError(NNSOSError, RuntimeError):
     """The requested solver backend is not installed or not licensed."""
 
 
+class ProgramTooLarge(NNSOSError):
+    """An SOS program's estimated memory exceeds the limit (:mod:`nnsos.sos.size`); raised before it is built.
+
+    Not an :class:`InputError`: the input is valid, the analysis it asks for does not fit, so a run ends
+    ``not_certified`` (exit 1) with this message as its reason. ``details`` holds the estimate (blocks,
+    largest side, PSD scalars, rows, bytes, limit); the exception pickles with it, so it crosses process
+    boundaries (Algorithm 1's workers) intact.
+    """
+
+    def __init__(self, message: str, details: dict | None = None) -> None:
+        super().__init__(message)
+        self.details = dict(details or {})
+
+    def __reduce__(self):
+        return type(self), (str(self), self.details)
+
+
 def expect_shape(name: str, array_shape: tuple[int, ...], expected: tuple[int, ...]) -> None:
     """Raise :class:`DimensionError` unless ``array_shape == expected``.
 

@@ -1,26 +1,29 @@
 """A verification problem: a closed loop plus the settings of every analysis method.
 
 Problem files (:mod:`nnsos.io.problem_file`) and built-in examples (:mod:`nnsos.examples`) both produce a
-:class:`Problem`; :func:`run_method` dispatches to the analysis a method name selects.
+:class:`Problem`; :func:`run_method` runs the search of the method a name selects and decides its claim in the
+one pipeline (:func:`nnsos.check.pipeline.conclude`).
 """
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
-from nnsos.analysis.global_stability import GlobalOptions, verify_global
-from nnsos.analysis.local_two_step import LocalOptions, verify_local
-from nnsos.analysis.reductions import Reductions
+from nnsos.analysis.claim import Claim, ProgressFn
+from nnsos.analysis.methods import METHODS as METHOD_UNITS
+from nnsos.analysis.options import SequentialOptions, Settings, validated
 from nnsos.analysis.result import AnalysisResult
-from nnsos.analysis.sequential import SequentialOptions, verify_sequential
-from nnsos.errors import InputError
+from nnsos.check.pipeline import Simulation, conclude
+from nnsos.errors import InputError, ProgramTooLarge
 from nnsos.models.loop import NeuralLoop
 from nnsos.models.semialgebraic import build_loop_sets
 from nnsos.poly.polynomial import Polynomial
 
-METHODS = ("global", "local", "local-sdp-only", "reduced", "sequential")
+METHODS = tuple(METHOD_UNITS)
 
 
 @dataclass
@@ -40,7 +43,9 @@ class Problem:
     box
         ``(lo, hi)`` plotting and sampling box.
     settings
-        Per-method option overrides, e.g. ``{"global": {"lyapunov_degree": 4}}``.
+        The options of every method (:class:`~nnsos.analysis.options.Settings`), e.g.
+        ``Settings(global_=GlobalOptions(lyapunov_degree=4))``; a mapping of sections
+        (``{"global": {"lyapunov_degree": 4}}``) is validated into one.
     """
 
     name: str
@@ -48,12 +53,18 @@ class Problem:
     method: str = "global"
     region: list[Polynomial] = field(default_factory=list)
     box: tuple[np.ndarray, np.ndarray] | None = None
-    settings: dict = field(default_factory=dict)
+    settings: Settings = field(default_factory=Settings)
     description: str = ""
     source: dict = field(default_factory=dict)  # {"example": name} or {"file": path}: how to rebuild the loop
     compare: tuple[str, ...] = ()  # further methods run in the same job, summarised under "comparison"
     postprocess: Callable[["Problem", AnalysisResult], dict] | None = None  # problem-specific outputs
     curves: list[tuple[np.ndarray, str]] = field(default_factory=list)  # extra closed curves for the plots
+    figures: list[Callable[[Path], Path]] = field(default_factory=list)  # problem-specific figures: out dir -> PNG
+
+    def __post_init__(self) -> None:
+        """Validate a mapping of settings sections into :class:`~nnsos.analysis.options.Settings`."""
+        if not isinstance(self.settings, Settings):
+            self.settings = validated(Settings, self.settings, "settings")
 
     def plot_box(self) -> tuple[np.ndarray, np.ndarray]:
         """The box for plots (default ``[-1, 1]^n``)."""
@@ -63,39 +74,55 @@ class Problem:
 
 
 def run_method(problem: Problem, method: str | None = None, solver: str = "clarabel",
-               solver_options: dict | None = None, progress=None) -> AnalysisResult:
-    """Run one analysis method on a problem."""
+               solver_options: dict | None = None, progress: ProgressFn | None = None) -> AnalysisResult:
+    """Run one analysis method on a problem: its search builds a claim, the one pipeline decides it.
+
+    Parameters
+    ----------
+    problem
+        The loop and its settings.
+    method
+        A name of :data:`~nnsos.analysis.methods.METHODS` (default: the problem's).
+    solver, solver_options
+        Backend name and options (the reductions' conic options are added).
+    progress
+        Receives progress lines of long searches.
+
+    Returns
+    -------
+    AnalysisResult
+        From :func:`~nnsos.check.pipeline.conclude`: ``GAS``/``LAS`` only for a checked claim, else
+        ``not_certified`` with the reason (a program refused by the size guard included).
+    """
+    started = time.perf_counter()
     method = method or problem.method
-    if method not in METHODS:
+    unit = METHOD_UNITS.get(method)
+    if unit is None:
         raise InputError(f"unknown method {method!r}; choose one of: {', '.join(METHODS)}")
+    if unit.needs_region and not problem.region:
+        raise InputError(f"method {method!r} needs a region Q (problem entry 'analysis.region')")
+    reductions = problem.settings.reductions
+    solver_options = {**reductions.solver_kwargs(), **(solver_options or {})}
+    opts = problem.settings.for_method(method, problem.region, problem.box)
+    # cuts valid on a box of states: only a method that proves its region inside that box may use them
+    bounds_box = opts.bounds_box if unit.bounded_cuts and isinstance(opts, SequentialOptions) else None
+    sets = build_loop_sets(problem.loop, eliminate=reductions.eliminate, bounds_box=bounds_box,
+                           **problem.settings.model.model_dump())
     bounded = sorted({a.name for a in problem.loop.activations if getattr(a, "domain_bound", None) is not None})
     if bounded:
         # an enclosure valid only for |v| <= B proves nothing where the certified set leaves that domain, and
         # nothing here proves that it does not
-        return AnalysisResult("not_certified", f"activations {bounded} are enclosed only on a bounded domain "
-                              "(domain_bound); certificates cannot use such enclosures yet", method, solver, "none",
-                              {"sound": False, "residual_max": None, "gram_min_eig": None, "simulation_violations": None})
-    reductions = Reductions.from_settings(problem.settings.get("reductions"))
-    solver_options = {**reductions.solver_kwargs(), **(solver_options or {})}
-    seq = dict(problem.settings.get("sequential", {})) if method == "sequential" else {}
-    # cuts valid on a box of states: only Algorithm 1 proves that its region lies inside that box
-    bounds_box = seq.pop("bounds_box", None)
-    sets = build_loop_sets(problem.loop, eliminate=reductions.eliminate, bounds_box=bounds_box,
-                           **problem.settings.get("model", {}))
-    overrides = dict(problem.settings.get("global" if method == "global" else "local", {}))
-    if method == "global":
-        result = verify_global(sets, GlobalOptions(**overrides), solver, solver_options)
-    elif method == "sequential":
-        sopts = SequentialOptions(box=problem.box, reductions=reductions, **seq)
-        result = verify_sequential(sets, sopts, solver, solver_options, progress or (lambda s: None))
-    elif not problem.region:
-        raise InputError(f"method {method!r} needs a region Q (problem entry 'analysis.region')")
+        claim = Claim(method, unit.proves or "LAS", sets, failure=f"activations {bounded} are enclosed only on a "
+                      "bounded domain (domain_bound); certificates cannot use such enclosures yet")
     else:
-        opts = LocalOptions(q=list(problem.region), box=problem.box, reductions=reductions, **overrides)
-        result = verify_local(sets, opts, solver, solver_options, sdp_only=(method == "local-sdp-only"),
-                              reduced=(method == "reduced"))
-    result.extra["reductions"] = reductions.to_dict()
-    return result
+        try:
+            claim = unit.search(sets, opts, solver, solver_options, progress)
+        except ProgramTooLarge as exc:  # the size guard refused a program before building it (nnsos.sos.size)
+            claim = Claim(method, unit.proves or "LAS", sets, failure=str(exc), solver_status="too_large",
+                          extra={"size": exc.details})
+    claim.extra["reductions"] = reductions.to_dict()
+    claim.extra["options"] = opts.record()
+    return conclude(claim, Simulation(opts.samples, opts.steps, opts.seed, problem.box), solver, started)
 
 
 def region_area(problem: Problem, result: AnalysisResult, grid: int = 400) -> float | None:
@@ -111,7 +138,7 @@ def region_area(problem: Problem, result: AnalysisResult, grid: int = 400) -> fl
 
 
 def run_problem(problem: Problem, method: str | None = None, solver: str = "clarabel",
-                solver_options: dict | None = None, progress=None) -> AnalysisResult:
+                solver_options: dict | None = None, progress: ProgressFn | None = None) -> AnalysisResult:
     """The main method, then the comparison methods and the problem's own post-processing, in one job."""
     result = run_method(problem, method, solver, solver_options, progress)
     area = region_area(problem, result)

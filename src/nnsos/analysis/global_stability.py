@@ -13,42 +13,17 @@ equalities, every degree planned against the identity's degree. By Lemma ``lemma
 """
 from __future__ import annotations
 
-import time
-from dataclasses import dataclass
-
 import numpy as np
 
 from nnsos.analysis.multipliers import (accumulate, free_times, identity_degree, lyapunov_basis, pair_products,
                                         sos_times)
-from nnsos.analysis.result import AnalysisResult, decide
-from nnsos.sos.certificate import check_certificate
-from nnsos.check.simulation import check_trajectories, sample_global
+from nnsos.analysis.options import GlobalOptions
+from nnsos.analysis.claim import Claim, ProgressFn, Proof, SearchClock, size_line
 from nnsos.models.semialgebraic import LoopSets, require_unbounded
 from nnsos.poly.affine import AffinePoly
-from nnsos.poly.basis import monomials
+from nnsos.poly.basis import monomial_count, monomials
 from nnsos.poly.polynomial import Polynomial
 from nnsos.sos.program import SOSProgram
-
-
-@dataclass
-class GlobalOptions:
-    """Settings of the global analysis.
-
-    Parameters
-    ----------
-    lyapunov_degree
-        Even degree of ``V`` in ``x`` (4: quartic, as in the paper's mass-spring-damper example).
-    products
-        Which products ``g_i g_j`` get SOS multipliers: ``"none"``, ``"linear"`` or ``"all"``.
-    samples, steps
-        Simulation check: number of initial states and steps per trajectory.
-    """
-
-    lyapunov_degree: int = 4
-    products: str = "linear"
-    samples: int = 10_000
-    steps: int = 10
-    seed: int = 0
 
 
 def build_global_program(sets: LoopSets, opts: GlobalOptions) -> tuple[SOSProgram, AffinePoly]:
@@ -61,6 +36,7 @@ def build_global_program(sets: LoopSets, opts: GlobalOptions) -> tuple[SOSProgra
     xsq = sum((zv[i] * zv[i] for i in range(sets.n)), Polynomial.zero(sets.nz))
     lhs = v - v_next - xsq
     target = identity_degree(lhs)
+    prog.reserve_block(monomial_count(sets.nz, target // 2, 1), "decrease")  # size guard, before the identity
     ineqs = list(sets.g) + [p for _, _, p in pair_products(sets.g, opts.products)]
     terms = [sos_times(prog, gi, target, name=f"sigma_g{i}") for i, gi in enumerate(ineqs)]
     terms += [free_times(prog, hk, target, min_degree=2, name=f"p_h{k}") for k, hk in enumerate(sets.h)]
@@ -69,39 +45,34 @@ def build_global_program(sets: LoopSets, opts: GlobalOptions) -> tuple[SOSProgra
     return prog, v
 
 
-def verify_global(sets: LoopSets, opts: GlobalOptions | None = None, solver: str = "clarabel",
-                  solver_options: dict | None = None) -> AnalysisResult:
-    """Run the global analysis end to end: build, solve, check the certificate, simulate, decide."""
+def search_global(sets: LoopSets, opts: GlobalOptions, solver: str = "clarabel",
+                  solver_options: dict | None = None, progress: ProgressFn | None = None) -> Claim:
+    """Build and solve the global SDP; the claim: ``V`` (block ``P``) decreases on all of ``K_L``, so GAS.
+
+    Parameters
+    ----------
+    sets
+        Loop sets without box-bounded cuts (global claims cannot use them).
+    opts
+        Global options.
+    solver, solver_options
+        Backend name and options.
+    progress
+        Receives one line per stage.
+    """
     require_unbounded(sets)
-    opts = opts or GlobalOptions()
-    t0 = time.perf_counter()
+    clock = SearchClock()
     prog, v = build_global_program(sets, opts)
-    t1 = time.perf_counter()
-    sol = prog.solve(solver, **(solver_options or {}))
-    t2 = time.perf_counter()
-    report = check_certificate(prog, sol.x) if sol.ok else None
-    sim = None
-    lyap = None
-    if report is not None and report.sound:
-        lyap, _ = sets.unshift(sol.value(v))
-        x0 = sample_global(sets.n, opts.samples, seed=opts.seed)
-        sim = check_trajectories(sets.loop, lambda x: lyap(x), x0, opts.steps)
-    t3 = time.perf_counter()
-    verdict, reason = decide(sol, report, sim.violations if sim else None, "GAS")
-    checks = {"residual_max": report.residual_max if report else None,
-              "gram_min_eig": report.gram_min_eig if report else None,
-              "sound": bool(report.sound) if report else False,
-              "simulation_violations": sim.violations if sim else None,
-              "certificate": report.to_dict() if report else None,
-              "simulation": sim.to_dict() if sim else None}
-    timing = {"build_s": t1 - t0 + sol.timing.get("assemble_s", 0.0),
-              "solve_s": sol.timing.get("solve_s", 0.0) + sol.timing.get("presolve_s", 0.0),
-              "check_s": t3 - t2, "total_s": t3 - t0}
-    extra = {}
-    if lyap is not None:
-        extra["lyapunov_gram"] = {"basis": lyapunov_basis(sets.nz, sets.n, opts.lyapunov_degree)[:, : sets.n].tolist(),
-                                  "P": sol.gram(prog.blocks[0]).tolist(),
-                                  "P_eigenvalues": np.linalg.eigvalsh(sol.gram(prog.blocks[0])).tolist()}
-    return AnalysisResult(verdict, reason, "global", solver, sol.status.value, checks, timing, prog.sizes(),
-                          lyapunov=lyap, lyapunov_vars=list(sets.loop.state_names), extra=extra,
-                          certificates=[("decrease", prog, sol.x)] if sol.ok else [])
+    clock.built()
+    if progress:
+        progress(f"global: solving the decrease SDP ({size_line(prog.sizes())})")
+    sol = clock.solved(prog.solve(solver, **(solver_options or {})))
+    claim = Claim("global", "GAS", sets, [Proof("decrease", sol, sets)], lyapunov_block=("decrease", "P"),
+                  solver_status=sol.status.value, sizes=prog.sizes())
+    if sol.ok:
+        claim.lyapunov = sol.value(v)
+        gram = sol.gram(prog.blocks[0])
+        claim.extra["lyapunov_gram"] = {"basis": lyapunov_basis(sets.nz, sets.n, opts.lyapunov_degree)[:, : sets.n].tolist(),
+                                        "P": gram.tolist(), "P_eigenvalues": np.linalg.eigvalsh(gram).tolist()}
+    claim.timing = clock.timing()
+    return claim

@@ -9,6 +9,9 @@ target degree ``D`` so that no multiplier creates a monomial the remainder canno
   is tight at the equilibrium and ``g`` is strictly positive there;
 * :func:`free_times` -- ``p(z) h(z)`` with ``p`` free of degree ``<= D - deg h`` (``p^{Delta V}_eq``);
 * :func:`pair_products` -- the products ``g_i g_j`` (Schmuedgen-type terms, paper's remark on products).
+
+:func:`identity_degree` reads ``D`` off the terms of an identity (so it includes ``V(x+)``, whose degree is
+``deg V`` times :func:`successor_degree`); builders plan every multiplier against it.
 """
 from __future__ import annotations
 
@@ -69,6 +72,11 @@ def pair_products(g: Sequence[Polynomial], which: str = "linear") -> list[tuple[
     return [(i, j, g[i] * g[j]) for i, j in combinations(idx, 2)]
 
 
+def even(degree: int) -> int:
+    """The least even number ``>= degree`` (SOS identities have even degree)."""
+    return int(degree + (degree % 2))
+
+
 def identity_degree(*polys: Polynomial | AffinePoly) -> int:
     """Even degree bound ``D`` of an identity whose left-hand side contains ``polys``."""
     deg = 0
@@ -76,7 +84,13 @@ def identity_degree(*polys: Polynomial | AffinePoly) -> int:
         exps = p.exps
         if exps.shape[0]:
             deg = max(deg, int(exps.sum(axis=1).max()))
-    return int(deg + (deg % 2))
+    return even(deg)
+
+
+def successor_degree(xplus: Sequence[Polynomial]) -> int:
+    """Degree ``d`` of the successor map ``x+`` (at least 1): ``V(x+)`` has degree ``d deg V``, so the degrees
+    of the multipliers of an identity containing ``V(x+)`` or ``q(x+)`` follow the plant through ``d``."""
+    return max([1] + [p.degree for p in xplus])
 
 
 def remainder_basis(identity: AffinePoly, nvars: int, target: int, low: int = 0, newton: bool = True) -> np.ndarray:

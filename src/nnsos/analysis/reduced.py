@@ -55,8 +55,8 @@ def sg_terms(g: Sequence[Polynomial], h: Sequence[Polynomial], i0: Sequence[int]
     a family-2 product needs a multiplier without constant, so ``k + 2 <= degree``; the empty family-2 product
     is the ``nu(dzeta)^T Q nu(dzeta)`` term itself and is not listed.
     """
-    i0 = set(i0)
-    out = []
+    i0_set = set(i0)
+    out: list[SgTerm] = []
     for size in range(1, max_factors + 1):
         for combo in combinations(range(len(g)), size):
             prod = Polynomial.constant(g[0].nvars, 1.0)
@@ -65,7 +65,7 @@ def sg_terms(g: Sequence[Polynomial], h: Sequence[Polynomial], i0: Sequence[int]
             if any(_proportional(prod, hk) for hk in h):
                 continue
             k = prod.degree
-            if i0 & set(combo):
+            if i0_set & set(combo):
                 if k <= degree:
                     out.append(SgTerm(combo, 1))
             elif k + 2 <= degree:

@@ -13,35 +13,37 @@
                        chordal sparsity (Clarabel's chordal decomposition)
 =====================  ======================================================================================
 
-A problem file or example switches them through ``settings["reductions"]``, e.g. ``{"newton": False}``.
+A problem file switches them through ``analysis.reductions`` (e.g. ``{newton: false}``), the Python API through
+``Settings(reductions=...)`` (:class:`~nnsos.analysis.options.Settings`).
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from pydantic import BaseModel, ConfigDict, Field
 
 from nnsos.errors import InputError
 
 
-@dataclass(frozen=True)
-class Reductions:
-    """Which reductions are on (all by default)."""
+class Reductions(BaseModel):
+    """Which reductions are on (all by default; the table above says what each does)."""
 
-    eliminate: bool = True
-    newton: bool = True
-    state_multipliers: bool = True
-    facial: bool = True
-    term_sparsity: bool = True
+    model_config = ConfigDict(extra="forbid", frozen=True, strict=True)
+
+    eliminate: bool = Field(True, description="substitute identity neurons out of the model")
+    newton: bool = Field(True, description="prune remainder bases to half the Newton polytope")
+    state_multipliers: bool = Field(True, description="Algorithm 1's multipliers in the state only")
+    facial: bool = Field(True, description="diagonal facial reduction of the conic data")
+    term_sparsity: bool = Field(True, description="drop Gram entries pinned to zero (chordal sparsity)")
 
     @classmethod
     def names(cls) -> tuple[str, ...]:
         """The reduction names, in table order."""
-        return tuple(f.name for f in fields(cls))
+        return tuple(cls.model_fields)
 
     @classmethod
     def from_settings(cls, settings: dict | None) -> "Reductions":
         """From a ``{name: bool}`` mapping; unknown names or non-booleans are an :class:`InputError`."""
         settings = dict(settings or {})
-        unknown = sorted(set(settings) - set(cls.names()))
+        unknown = sorted(set(settings) - set(cls.names()), key=str)
         if unknown:
             raise InputError(f"unknown reductions {unknown}; known: {', '.join(cls.names())}")
         bad = sorted(k for k, v in settings.items() if not isinstance(v, bool))
@@ -60,4 +62,4 @@ class Reductions:
 
     def to_dict(self) -> dict[str, bool]:
         """``{name: on}``."""
-        return asdict(self)
+        return self.model_dump()

@@ -1,16 +1,14 @@
-"""Analysis results and the verdict rule shared by all methods.
+"""The result of a run: what ``result.json`` reports.
 
-A verdict of stability ("GAS" or "LAS") is only ever produced by :func:`decide`, and only when the solver
-returned a point, the independent certificate check (:mod:`nnsos.sos.certificate`) proved every identity,
-and the closed-loop simulation check found no violation. Everything else is ``not_certified`` with a reason.
+A verdict of stability ("GAS" or "LAS") is only ever set by :func:`nnsos.check.pipeline.conclude`, after the
+identities were proven, bound to the loop and the closed loop simulated; everything else is ``not_certified``
+with a reason.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from nnsos.sos.certificate import CertificateReport
 from nnsos.poly.polynomial import Polynomial
-from nnsos.sos.solution import SOSSolution
 
 
 @dataclass
@@ -32,7 +30,8 @@ class AnalysisResult:
     region_vars: list[str] = field(default_factory=list)
     lifting: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
-    certificates: list = field(default_factory=list)  # (label, SOSProgram, x) behind the verdict; not serialised here
+    certificate: dict = field(default_factory=dict)  # label -> serialised certificate (nnsos.check.serialize), if certified
+    proofs: list = field(default_factory=list)  # the claim's Proofs (programs and solutions); not serialised
 
     @property
     def certified(self) -> bool:
@@ -51,28 +50,6 @@ class AnalysisResult:
         if self.lifting:
             out["lifting"] = self.lifting
         out.update(self.extra)
+        if self.certified and self.certificate:
+            out["certificate"] = self.certificate
         return out
-
-
-def decide(solution: SOSSolution | None, report: CertificateReport | None, sim_violations: int | None,
-           verdict_if_ok: str, extra_reason: str = "") -> tuple[str, str]:
-    """The single verdict rule: solver point + sound certificate + clean simulation, else ``not_certified``.
-
-    Returns
-    -------
-    (verdict, reason)
-    """
-    if solution is None:
-        return "not_certified", extra_reason or "no SDP was solved"
-    if not solution.ok:
-        return "not_certified", f"solver status {solution.status.value}" + (f": {solution.result.message}" if solution.result.message else "")
-    if report is None or not report.sound:
-        why = report.reason if report is not None else "certificate not checked"
-        return "not_certified", f"certificate check failed: {why}"
-    if sim_violations is None:
-        return "not_certified", "simulation check not run"
-    if sim_violations > 0:
-        return "not_certified", f"simulation found {sim_violations} violations of the certified conditions"
-    if extra_reason:
-        return "not_certified", extra_reason
-    return verdict_if_ok, "certificate proven (identity residual covered by PSD margin) and simulation clean"

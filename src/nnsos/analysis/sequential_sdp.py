@@ -27,21 +27,35 @@ Both are instances of ``eq:OptimProblemFormulationInvariantLocalAsymptoticStabil
   sigma_q^A)`` SOS with ``c >= 0`` (so ``Q^A`` is contained in ``Q^B``).
 
 ``V`` and ``sigma_q`` depend on the state only, so no successor lifting variables are needed.
+
+Degrees follow the plant (:class:`DegreePlan`): with a successor map of degree ``d``, ``V(x+)`` has degree
+``d deg V`` and ``q(x+)`` degree ``d deg q``; problem A's multipliers ``m_V`` and ``m_Q`` (and every
+``g``/``h`` multiplier) are sized to the identity they enter, so that ``m_V q`` and ``m_Q q`` can match the top
+degree of ``V(x+)`` and ``q(x+)`` (for ``x+ = 0.5 x + x^3`` the top term ``-v x^6`` of ``-V(x+)`` needs
+``m_V`` of degree 4). For a linear plant (``d = 1``) the plan is the paper's: ``m_V = sum tau_i g_i + x^T S x``
+with scalars ``tau_i``, ``m_Q`` on ``[1, x]``.
+
+:func:`add_identities` states the identities for given multipliers (decision or fixed polynomials);
+:func:`build_problem_a` and :func:`build_problem_b` only choose which of them are decisions.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
-from nnsos.analysis.multipliers import (accumulate, free_times, identity_degree, pair_products, remainder_basis,
-                                        sos_times)
+from nnsos.analysis.multipliers import (accumulate, even, free_times, identity_degree, pair_products,
+                                        remainder_basis, sos_times, successor_degree)
 from nnsos.analysis.reductions import Reductions
 from nnsos.models.semialgebraic import LoopSets
 from nnsos.poly.affine import AffinePoly
 from nnsos.poly.basis import monomials
 from nnsos.poly.polynomial import Polynomial
 from nnsos.sos.program import SOSProgram
+
+if TYPE_CHECKING:
+    from nnsos.analysis.options import SequentialOptions
 
 
 FAMILIES = ("g_times_q", "xSx_times_q", "sos_times_g")
@@ -52,6 +66,113 @@ OPTIONAL_FAMILIES = ("g_pairs",)
 """Opt-in families: ``g_pairs`` adds ``sigma_ij(x) g_i g_j`` for all pairs of linear inequalities to the decrease
 and invariance identities (products that let a certificate reason about neurons switching together)."""
 
+PAIR_DEGREE = 4
+"""Degree budget of the pair multipliers ``sigma_ij g_i g_j`` for a linear plant: quadratic multipliers on the
+quadratic products (enough to relate two neurons; a quartic ``sigma_q`` does not multiply their Gram entries).
+A plant of higher degree raises it by the identity's excess degree (:meth:`DegreePlan.decrease_excess`)."""
+
+Multiplier = AffinePoly | Polynomial
+"""A multiplier of ``q``: a decision polynomial (problem A) or a fixed one (problem B)."""
+
+
+@dataclass(frozen=True)
+class SDPShape:
+    """Settings that shape problems A and B (from :class:`~nnsos.analysis.sequential.SequentialOptions`).
+
+    Parameters
+    ----------
+    lyapunov_degree
+        Even degree of ``V``.
+    sigma_q_kind
+        Basis of the free ``sigma_q`` of problem B (:func:`sigma_q_basis`).
+    eq_degree
+        Degree (in ``x``) of the multipliers of the equalities ``h`` for a linear plant: 0 (constants, measured
+        enough for quadratic ``sigma_q``) keeps the remainder basis at ``[x, dlambda, x^2]``; a plant of
+        higher degree adds the identity's excess degree.
+    families
+        Multiplier families (:data:`FAMILIES`, :data:`OPTIONAL_FAMILIES`).
+    reductions
+        Newton pruning and state-only multipliers (:mod:`nnsos.analysis.reductions`).
+    """
+
+    lyapunov_degree: int = 2
+    sigma_q_kind: str = "quadratic"
+    eq_degree: int = 0
+    families: frozenset[str] = frozenset(FAMILIES)
+    reductions: Reductions = Reductions()
+
+    @classmethod
+    def from_options(cls, opts: "SequentialOptions") -> "SDPShape":
+        """The shape Algorithm 1's settings ask for."""
+        return cls(opts.lyapunov_degree, opts.sigma_q, opts.eq_degree, frozenset(opts.families), opts.reductions)
+
+
+@dataclass(frozen=True)
+class FixedMultipliers:
+    """Problem A's ``q``-multipliers at the point its check proved, fixed in problem B."""
+
+    m_v: AffinePoly
+    m_q: AffinePoly
+    box: tuple[Polynomial, ...] = ()
+    """``m_V`` and ``m_Q`` frozen with their trees (:meth:`~nnsos.poly.affine.AffinePoly.freeze`), the box
+    multipliers ``c_k`` as non-negative constants."""
+
+
+@dataclass(frozen=True)
+class Previous:
+    """The region ``{sigma_q <= alpha}`` of problem A that problem B's region must contain
+    (``eq:InvariantLocalAsymptoticStabilityQbSupersetConstraint``)."""
+
+    sigma_q: Polynomial
+    alpha: float
+
+
+@dataclass(frozen=True)
+class GrowObjective:
+    """Make problem B grow its set: minimise ``int_box sigma_q`` (``bound`` None) or require it ``<= bound``."""
+
+    box: tuple[np.ndarray, np.ndarray]
+    bound: float | None = None
+
+
+@dataclass(frozen=True)
+class DegreePlan:
+    """Degrees of the decrease and invariance identities, planned from the successor map's degree.
+
+    ``V(x+)`` has degree ``successor * lyapunov`` and ``q(x+)`` degree ``successor * q``; the ``q``-multiplier
+    terms need at least ``q + 2`` (``x^T S x q`` and ``m_Q`` on ``[1, x]`` vanish to the order the identities
+    are tight at the equilibrium). The excess degrees are what the plant adds to the identity of a linear plant.
+    """
+
+    successor: int
+    lyapunov: int
+    q: int
+    q_terms: bool = True
+
+    @classmethod
+    def of(cls, sets: LoopSets, shape: SDPShape, q_degree: int) -> "DegreePlan":
+        """The plan for ``sets`` and a ``sigma_q`` of degree ``q_degree``."""
+        q_terms = bool({"g_times_q", "xSx_times_q"} & shape.families)
+        return cls(successor_degree(sets.xplus), shape.lyapunov_degree, q_degree, q_terms)
+
+    def decrease(self, successor: int | None = None) -> int:
+        """Even degree of ``V - V(x+) - ||x||^2 - m_V q``."""
+        d = self.successor if successor is None else successor
+        return even(max(d * self.lyapunov, self.q + 2 if self.q_terms else 0))
+
+    def invariance(self, successor: int | None = None) -> int:
+        """Even degree of ``q(x+) - m_Q q``."""
+        d = self.successor if successor is None else successor
+        return even(max(d * self.q, self.q + 2))
+
+    def decrease_excess(self) -> int:
+        """Degree the plant adds to the decrease identity (0 for a linear plant)."""
+        return self.decrease() - self.decrease(1)
+
+    def invariance_excess(self) -> int:
+        """Degree the plant adds to the invariance identity (0 for a linear plant)."""
+        return self.invariance() - self.invariance(1)
+
 
 @dataclass
 class SequentialSDP:
@@ -59,12 +180,14 @@ class SequentialSDP:
 
     program: SOSProgram
     V: AffinePoly
-    sigma_q: AffinePoly | Polynomial
-    m_V: AffinePoly | Polynomial
-    m_Q: AffinePoly | Polynomial
-    m_box: list[AffinePoly | Polynomial]
+    sigma_q: Multiplier
+    m_V: AffinePoly
+    m_Q: AffinePoly
+    m_box: list[Multiplier]
     pair_blocks: dict[tuple[int, int], list[int]]
     """Ids of the Gram blocks of the multipliers of each product ``g_i g_j`` (decrease and invariance)."""
+    plan: DegreePlan
+    """The degrees its multipliers were planned with."""
 
 
 def sigma_q_basis(nz: int, n: int, kind: str) -> np.ndarray:
@@ -87,55 +210,44 @@ def _remainder(prog: SOSProgram, identity: AffinePoly, name: str, reductions: Re
     prog.add_sos(identity, basis, name)
 
 
-def build_sequential_sdp(sets: LoopSets, alpha: float, lyapunov_degree: int, *, sigma_q: Polynomial | None = None,
-                         fixed: tuple[Polynomial, Polynomial, list[Polynomial]] | None = None,
-                         sigma_q_kind: str = "quadratic",
-                         previous: tuple[Polynomial, float] | None = None, eq_degree: int = 0,
-                         grow: tuple[tuple[np.ndarray, np.ndarray], float | None] | None = None,
-                         families: frozenset[str] = frozenset(FAMILIES),
-                         pairs: frozenset[tuple[int, int]] | None = None,
-                         reductions: Reductions = Reductions()) -> SequentialSDP:
-    """Problem A (``sigma_q`` given, ``fixed`` None) or problem B (``fixed = (m_V, m_Q, m_box)``, ``previous =
-    (sigma_q^A, alpha^A)``) at level ``alpha``.
+def _times_q(m: Multiplier, q: Multiplier) -> AffinePoly:
+    """``m q`` (a frozen multiplier keeps its tree; a product of two decision polynomials is refused)."""
+    if isinstance(m, AffinePoly):
+        return m * q
+    return q * m if isinstance(q, AffinePoly) else AffinePoly.from_poly(q * m)
 
-    ``eq_degree`` is the degree (in ``x``) of the multipliers of the equalities ``h``: 0 (constants, measured
-    enough for quadratic ``sigma_q``) keeps the remainder basis at ``[x, dlambda, x^2]``; higher degrees add
-    ``x dlambda`` monomials to it. ``families`` selects the multiplier families of :data:`FAMILIES`.
-    ``grow = (box, bound)`` (problem B only) makes B pick a ``sigma_q`` that
-    grows the set: minimise ``int_box sigma_q`` (``bound`` None) or require ``int_box sigma_q <= bound``.
-    ``reductions`` switches Newton pruning and state-only multipliers (:mod:`nnsos.analysis.reductions`).
+
+def add_identities(prog: SOSProgram, sets: LoopSets, v: AffinePoly, sigma_q: Multiplier, alpha: float,
+                   m_v: Multiplier, m_q: Multiplier, m_box: list[Multiplier], plan: DegreePlan, shape: SDPShape,
+                   pairs: frozenset[tuple[int, int]] | None = None) -> dict[tuple[int, int], list[int]]:
+    """State the decrease, invariance and box-containment identities with the given ``q``-multipliers.
+
+    Adds the ``g``/``h`` (and pair) multipliers, sized to the degree of the identity they enter (that of
+    ``V - V(x+)`` and ``m_V q``, resp. ``q(x+)`` and ``m_Q q``; the caps of the ``h`` and pair multipliers
+    rise by ``plan``'s excess degrees), and the remainder blocks. ``sigma_q`` and the multipliers are fixed
+    polynomials or decision polynomials, never both decisions in one product. Returns the Gram block ids of
+    the pair multipliers of each product ``g_i g_j``.
     """
     nz, n = sets.nz, sets.n
-    prog = SOSProgram(nz, list(sets.names))
     zv = Polynomial.variables(nz)
     state = range(n)
-    mult = state if reductions.state_multipliers else range(nz)  # variables of the g/h multipliers
-    v, _ = prog.sos_poly(monomials(nz, lyapunov_degree // 2, 1, state), "V")
+    mult = state if shape.reductions.state_multipliers else range(nz)  # variables of the g/h multipliers
     subs = list(sets.xplus) + zv[n:]
-    if sigma_q is None:
-        sq, _ = prog.sos_poly(sigma_q_basis(nz, n, sigma_q_kind), "sigma_q")
-    else:
-        sq = sigma_q
-    q = alpha - sq
-    q_next = alpha - sq.compose(subs)
+    q = alpha - sigma_q
+    # q(x+) through the construction tree, so that the check bounds the rounding of the composition too
+    sq_tree = sigma_q if isinstance(sigma_q, AffinePoly) else AffinePoly.from_poly(sigma_q, prog.ndec)
+    q_next = alpha - sq_tree.compose(subs)
     xsq = sum((zv[i] * zv[i] for i in state), Polynomial.zero(nz))
     lhs = v - v.compose(subs) - xsq
-    i0 = sets.I0()
-    if fixed is None:
-        taus = [prog.scalar(f"tau_{i}", nonneg=True) * sets.g[i] for i in i0] if "g_times_q" in families else []
-        s_mat = prog.sos_poly(monomials(nz, 1, 1, state), "S")[0] if "xSx_times_q" in families else None
-        m_v = accumulate(taus + [s_mat], prog)
-        m_q, _ = prog.sos_poly(monomials(nz, 1, 0, state), "m_Q")
-        m_box = [] if sets.valid_box is None else [prog.scalar(f"c_box{k}", nonneg=True) for k in state]
-    else:
-        m_v, m_q, m_box = fixed
-    dq = (m_v * q) if fixed is None else (q * m_v)
-    target = max(identity_degree(lhs), identity_degree(dq))
-    terms = [dq]
-    if "sos_times_g" in families:
+    dq = _times_q(m_v, q)
+    target = identity_degree(lhs, dq)
+    terms: list[AffinePoly | None] = [dq]
+    if "sos_times_g" in shape.families:
         terms += [sos_times(prog, gi, target, mult, name=f"sigma_g{i}") for i, gi in enumerate(sets.g)]
-    terms += [free_times(prog, hk, min(target, hk.degree + eq_degree), mult, name=f"p_h{k}") for k, hk in enumerate(sets.h)]
-    products = pair_products(sets.g, "linear") if "g_pairs" in families else []
+    eq_dec = shape.eq_degree + plan.decrease_excess()
+    terms += [free_times(prog, hk, min(target, hk.degree + eq_dec), mult, name=f"p_h{k}")
+              for k, hk in enumerate(sets.h)]
+    products = pair_products(sets.g, "linear") if "g_pairs" in shape.families else []
     products = [p for p in products if pairs is None or p[:2] in pairs]
     pair_blocks: dict[tuple[int, int], list[int]] = {}
 
@@ -145,36 +257,120 @@ def build_sequential_sdp(sets: LoopSets, alpha: float, lyapunov_degree: int, *, 
         pair_blocks.setdefault((i, j), []).extend(range(first, len(prog.blocks)))
         return term
 
-    # quadratic multipliers on the (quadratic) products: enough to relate two neurons, and a quartic sigma_q
-    # does not multiply their number of Gram entries
-    terms += [pair_term(i, j, gij, min(target, 4), "sigma", True) for i, j, gij in products]
-    dec = lhs - accumulate(terms, prog)
-    _remainder(prog, dec, "decrease", reductions)
-    bar_lhs = q_next - (m_q * q if fixed is None else q * m_q)
+    pair_dec = min(target, PAIR_DEGREE + plan.decrease_excess())
+    terms += [pair_term(i, j, gij, pair_dec, "sigma", True) for i, j, gij in products]
+    _remainder(prog, lhs - accumulate(terms, prog), "decrease", shape.reductions)
+    bar_lhs = q_next - _times_q(m_q, q)
     tb = identity_degree(bar_lhs)
-    bterms = [sos_times(prog, gi, tb, mult, no_constant=False, name=f"mu_g{i}") for i, gi in enumerate(sets.g)]
-    bterms += [free_times(prog, hk, min(tb, hk.degree + eq_degree), mult, name=f"r_h{k}") for k, hk in enumerate(sets.h)]
-    bterms += [pair_term(i, j, gij, min(tb, 4), "mu", False) for i, j, gij in products]
-    bar = bar_lhs - accumulate(bterms, prog)
-    _remainder(prog, bar, "invariance", reductions)
+    eq_inv = shape.eq_degree + plan.invariance_excess()
+    bterms: list[AffinePoly | None] = [sos_times(prog, gi, tb, mult, no_constant=False, name=f"mu_g{i}")
+                                       for i, gi in enumerate(sets.g)]
+    bterms += [free_times(prog, hk, min(tb, hk.degree + eq_inv), mult, name=f"r_h{k}") for k, hk in enumerate(sets.h)]
+    bterms += [pair_term(i, j, gij, min(tb, PAIR_DEGREE + plan.invariance_excess()), "mu", False)
+               for i, j, gij in products]
+    _remainder(prog, bar_lhs - accumulate(bterms, prog), "invariance", shape.reductions)
     if sets.valid_box is not None:
         lo, hi = sets.valid_box
         for k, c_k in zip(state, m_box):
             face = (zv[k] - float(lo[k])) * (float(hi[k]) - zv[k])
-            _remainder(prog, face - (c_k * q if fixed is None else q * c_k), f"in_box_{sets.names[k]}", reductions)
-    if previous is not None:
-        sq_a, alpha_a = previous
-        # the multiplier of alpha^A - sigma_q^A must vanish at 0 (the identity is 0 there): x^T C x
-        contain = sq_a - sq - sos_times(prog, alpha_a - sq_a, sq_a.degree + 2, state, name="c_B")
-        _remainder(prog, contain, "containment", reductions)
-    if grow is not None and sigma_q is None:
-        (lo, hi), bound = grow
-        integral = sq.functional(sq.exps, box_moments(sq.exps, lo, hi, n))
-        if bound is None:
+            _remainder(prog, -_times_q(c_k, q) + face, f"in_box_{sets.names[k]}", shape.reductions)
+    return pair_blocks
+
+
+def _program_and_v(sets: LoopSets, shape: SDPShape) -> tuple[SOSProgram, AffinePoly]:
+    prog = SOSProgram(sets.nz, list(sets.names))
+    v, _ = prog.sos_poly(monomials(sets.nz, shape.lyapunov_degree // 2, 1, range(sets.n)), "V")
+    return prog, v
+
+
+def _decision_multipliers(prog: SOSProgram, sets: LoopSets, plan: DegreePlan, shape: SDPShape
+                          ) -> tuple[AffinePoly, AffinePoly, list[Multiplier]]:
+    """Problem A's ``m_V = sum_{i in I_0} tau_i g_i + x^T S x``, ``m_Q`` SOS and ``c_k >= 0``, sized by ``plan``.
+
+    ``tau_i`` is a scalar when the plan leaves no degree for more (a linear plant), else an SOS polynomial of
+    degree ``D - deg q - deg g_i``; ``S`` spans ``D - deg q`` and ``m_Q`` ``D_inv - deg q``.
+    """
+    state = range(sets.n)
+    mult = state if shape.reductions.state_multipliers else range(sets.nz)
+    top_v, top_q = (plan.decrease() - plan.q) // 2, (plan.invariance() - plan.q) // 2
+    taus: list[AffinePoly | None] = []
+    if "g_times_q" in shape.families:
+        for i in sets.I0():
+            top = (plan.decrease() - plan.q - sets.g[i].degree) // 2
+            tau = (prog.scalar(f"tau_{i}", nonneg=True) if top <= 0
+                   else prog.sos_poly(monomials(sets.nz, top, 0, mult), f"tau_{i}")[0])
+            taus.append(tau * sets.g[i])
+    s_mat = prog.sos_poly(monomials(sets.nz, top_v, 1, state), "S")[0] if "xSx_times_q" in shape.families else None
+    m_v = accumulate(taus + [s_mat], prog)
+    m_q, _ = prog.sos_poly(monomials(sets.nz, top_q, 0, state), "m_Q")
+    m_box: list[Multiplier] = [] if sets.valid_box is None else [prog.scalar(f"c_box{k}", nonneg=True) for k in state]
+    return m_v, m_q, m_box
+
+
+def build_problem_a(sets: LoopSets, alpha: float, sigma_q: Polynomial, shape: SDPShape = SDPShape(),
+                    pairs: frozenset[tuple[int, int]] | None = None) -> SequentialSDP:
+    """Problem A (``eq:SDPFormulationInvariantLocalAsymptoticStabilityProbA``) at level ``alpha``: ``sigma_q``
+    fixed, ``V`` and the multipliers ``m_V``, ``m_Q`` (and ``c_k``) free. ``pairs`` keeps only those products
+    ``g_i g_j`` of the ``g_pairs`` family (``None``: all)."""
+    prog, v = _program_and_v(sets, shape)
+    plan = DegreePlan.of(sets, shape, identity_degree(sigma_q))
+    m_v, m_q, m_box = _decision_multipliers(prog, sets, plan, shape)
+    pair_blocks = add_identities(prog, sets, v, sigma_q, alpha, m_v, m_q, m_box, plan, shape, pairs)
+    return SequentialSDP(prog, v, sigma_q, m_v, m_q, m_box, pair_blocks, plan)
+
+
+def build_problem_b(sets: LoopSets, alpha: float, fixed: FixedMultipliers, previous: Previous,
+                    shape: SDPShape = SDPShape(), pairs: frozenset[tuple[int, int]] | None = None,
+                    grow: GrowObjective | None = None) -> SequentialSDP:
+    """Problem B (``eq:SDPFormulationInvariantLocalAsymptoticStabilityProbB``) at level ``alpha``: A's
+    multipliers ``fixed``, ``V`` and ``sigma_q`` (SOS without constant, basis ``shape.sigma_q_kind``) free, and
+    ``previous``'s region inside the new one; ``grow`` adds the growth objective or bound."""
+    prog, v = _program_and_v(sets, shape)
+    sq, _ = prog.sos_poly(sigma_q_basis(sets.nz, sets.n, shape.sigma_q_kind), "sigma_q")
+    plan = DegreePlan.of(sets, shape, identity_degree(sq))
+    m_box: list[Multiplier] = list(fixed.box)
+    pair_blocks = add_identities(prog, sets, v, sq, alpha, fixed.m_v, fixed.m_q, m_box, plan, shape, pairs)
+    sq_a, alpha_a = previous.sigma_q, previous.alpha
+    # the multiplier of alpha^A - sigma_q^A must vanish at 0 (the identity is 0 there): x^T C x
+    c_b = sos_times(prog, alpha_a - sq_a, sq_a.degree + 2, range(sets.n), name="c_B")
+    contain = sq_a - sq - accumulate([c_b], prog)
+    _remainder(prog, contain, "containment", shape.reductions)
+    if grow is not None:
+        lo, hi = grow.box
+        integral = sq.functional(sq.exps, box_moments(sq.exps, lo, hi, sets.n))
+        if grow.bound is None:
             prog.minimize(integral)
         else:
-            prog.add_nonneg(bound - integral, "grow")
-    return SequentialSDP(prog, v, sq, m_v, m_q, m_box, pair_blocks)
+            prog.add_nonneg(grow.bound - integral, "grow")
+    return SequentialSDP(prog, v, sq, fixed.m_v, fixed.m_q, m_box, pair_blocks, plan)
+
+
+@dataclass(frozen=True)
+class ProblemA:
+    """What problem A needs besides its level: the fixed ``sigma_q`` and the pair products kept."""
+
+    sigma_q: Polynomial
+    pairs: frozenset[tuple[int, int]] | None = None
+    kind: ClassVar[str] = "A"
+
+    def build(self, sets: LoopSets, alpha: float, shape: SDPShape) -> SequentialSDP:
+        """:func:`build_problem_a` at level ``alpha``."""
+        return build_problem_a(sets, alpha, self.sigma_q, shape, self.pairs)
+
+
+@dataclass(frozen=True)
+class ProblemB:
+    """What problem B needs besides its level: A's fixed multipliers, A's region, pairs kept, growth objective."""
+
+    fixed: FixedMultipliers
+    previous: Previous
+    pairs: frozenset[tuple[int, int]] | None = None
+    grow: GrowObjective | None = None
+    kind: ClassVar[str] = "B"
+
+    def build(self, sets: LoopSets, alpha: float, shape: SDPShape) -> SequentialSDP:
+        """:func:`build_problem_b` at level ``alpha``."""
+        return build_problem_b(sets, alpha, self.fixed, self.previous, shape, self.pairs, self.grow)
 
 
 def box_moments(exps: np.ndarray, lo: np.ndarray, hi: np.ndarray, n: int) -> np.ndarray:

@@ -26,7 +26,7 @@ import os
 import statistics
 import sys
 import time
-from typing import Callable
+from typing import Callable, TypeVar
 
 import numpy as np
 
@@ -34,6 +34,7 @@ from nnsos.sos.certificate import check_certificate
 from nnsos.poly.basis import monomials
 from nnsos.poly.polynomial import Polynomial
 from nnsos.solvers.base import available_backends, backend_names
+from nnsos.solvers.standard_form import ConicData
 from nnsos.sos.program import SOSProgram
 
 NX, NY = 3, 3
@@ -41,6 +42,7 @@ EPS = 0.01
 SOLVE_TIME_LIMIT = 60.0
 NNSOS_REPEATS = 7
 SOS_REPEATS = 2
+T = TypeVar("T")
 
 
 def problem_data(seed: int = 7) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -53,7 +55,7 @@ def problem_data(seed: int = 7) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 # ---------------------------------------------------------------------------------------------- nnsos
-def build_nnsos(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> tuple[SOSProgram, object]:
+def build_nnsos(a: np.ndarray, b: np.ndarray, w: np.ndarray) -> tuple[SOSProgram, ConicData]:
     """Build the program with nnsos and reduce it to conic form; returns the program and the conic data."""
     n = NX + NY
     z = Polynomial.variables(n)
@@ -107,9 +109,11 @@ def build_sumofsquares(a: np.ndarray, b: np.ndarray, w: np.ndarray):
 
 
 # ---------------------------------------------------------------------------------------------- harness
-def best_time(fn: Callable[[], object], repeats: int, before: Callable[[], None] | None = None) -> tuple[float, list[float], object]:
-    """Run ``fn`` ``repeats`` times; return the best wall time, all times, and the last result."""
-    times, out = [], None
+def best_time(fn: Callable[[], T], repeats: int, before: Callable[[], None] | None = None) -> tuple[float, list[float], T]:
+    """Run ``fn`` ``repeats`` (at least one) times; return the best wall time, all times, and the last result."""
+    if repeats < 1:
+        raise ValueError(f"best_time needs repeats >= 1, got {repeats}")
+    times: list[float] = []
     for _ in range(repeats):
         if before is not None:
             before()

@@ -8,8 +8,9 @@ import numpy as np
 
 from nnsos.analysis.reductions import Reductions
 from nnsos.analysis.initial import initial_sigma_q
-from nnsos.analysis.sequential_sdp import build_sequential_sdp
+from nnsos.analysis.sequential_sdp import SDPShape, build_problem_a
 from nnsos.sos.certificate import check_certificate
+from nnsos.errors import InputError
 from nnsos.models.semialgebraic import build_loop_sets
 from nnsos.problem import Problem
 from nnsos.sos.program import SOSProgram
@@ -24,12 +25,13 @@ def _build_first_problem_a(problem: Problem, reductions: Reductions) -> tuple[di
     """Build Algorithm 1's first SDP (problem A at ``alpha_0`` with the linearisation's ``sigma_q``): its size
     (``variables``, ``psd_blocks``, ``largest_block``, ``psd_scalars``, ``rows``, ``columns``, ``build_s``) and
     the program. Problem A keeps ``sigma_q`` fixed, so its size does not depend on the ``sigma_q`` basis."""
-    seq = dict(problem.settings.get("sequential", {}))
+    seq = problem.settings.sequential
     t0 = time.perf_counter()
     sets = build_loop_sets(problem.loop, eliminate=reductions.eliminate)
-    sq, _ = initial_sigma_q(sets)
-    sdp = build_sequential_sdp(sets, float(seq.get("alpha0", 0.1)), int(seq.get("lyapunov_degree", 2)),
-                               sigma_q=sq, reductions=reductions)
+    sq, why = initial_sigma_q(sets)
+    if sq is None:
+        raise InputError(f"{problem.name}: Algorithm 1 has no first problem A: {why}")
+    sdp = build_problem_a(sets, seq.alpha0, sq, SDPShape(lyapunov_degree=seq.lyapunov_degree, reductions=reductions))
     data, _ = sdp.program.to_conic()
     size = {"variables": sets.nz, "psd_blocks": len(data.psd_sizes), "largest_block": max(data.psd_sizes, default=0),
             "psd_scalars": psd_scalars(data.psd_sizes), "rows": data.m, "columns": data.n,
@@ -82,8 +84,6 @@ def markdown_table(rows: list[dict], columns: list[tuple[str, str]]) -> str:
 
 
 def with_settings(problem: Problem, **sections: dict) -> Problem:
-    """A copy of ``problem`` whose settings sections are updated (``sequential={"max_iter": 3}``, ...)."""
-    settings = {k: dict(v) if isinstance(v, dict) else v for k, v in problem.settings.items()}
-    for key, values in sections.items():
-        settings[key] = {**settings.get(key, {}), **values}
-    return replace(problem, settings=settings)
+    """A copy of ``problem`` whose settings sections are updated (``sequential={"max_iter": 3}``, ...;
+    :meth:`~nnsos.analysis.options.Settings.updated`)."""
+    return replace(problem, settings=problem.settings.updated(**sections))

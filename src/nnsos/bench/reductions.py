@@ -11,7 +11,6 @@ certified areas are compared.
 from __future__ import annotations
 
 import time
-from dataclasses import replace
 from typing import Callable
 
 from nnsos.analysis.reductions import Reductions
@@ -22,7 +21,7 @@ from nnsos.problem import Problem, region_area, run_method
 
 def _variants() -> list[tuple[str, Reductions]]:
     out = [("all on", Reductions())]
-    out += [(f"{name} off", replace(Reductions(), **{name: False})) for name in Reductions.names()]
+    out += [(f"{name} off", Reductions(**{name: False})) for name in Reductions.names()]
     return out + [("all off (unreduced)", Reductions.none())]
 
 
@@ -42,8 +41,8 @@ def run_reductions(problem: Problem | None = None, solve_limit: int = 60_000, ti
         r["solve_ratio"] = r["solve_s"] / base["solve_s"] if "solve_s" in r and base.get("solve_s") else None
     runs = []
     if algorithm1:
-        for name, red in [("all on", Reductions()), ("term_sparsity off", replace(Reductions(), term_sparsity=False)),
-                          ("facial off", replace(Reductions(), facial=False))]:
+        for name, red in [("all on", Reductions()), ("term_sparsity off", Reductions(term_sparsity=False)),
+                          ("facial off", Reductions(facial=False))]:
             p = with_settings(problem, reductions=red.to_dict())
             t0 = time.perf_counter()
             res = run_method(p, "sequential")

@@ -17,17 +17,23 @@ the rounding-error bound ``gamma_{K + 64} * |contributions|``. The soundness rul
    diagonal preferred) and the identity is sound iff ``lambda_min(Q) - eig_err(Q) > ||R||_F``;
 3. ``zero`` identities vanish up to the bound; ``nonneg`` scalars are at least the bound.
 
-Then the claimed Lyapunov function (and region) must be the one the certificate proves (the ``binding`` check), and
-the loop, rebuilt from ``data["source"]``, is re-simulated with a fresh seed and searched for violations
-(:mod:`nnsos.check.falsify`). The verdict is ``confirmed`` only when all of that passes.
+Then the claimed Lyapunov function (and region) must be the one the certificate proves (the ``binding`` check);
+the loop is rebuilt from ``data["source"]`` by the caller's ``rebuild`` (:func:`nnsos.sources.rebuild` for
+``nnsos check``), every certificate must be bound to it (:func:`~nnsos.check.binding.bind_certificate`: its
+constraint polynomials, successor map and multiplied polynomials are those of this loop) and the true loop must
+lie in its sets (:func:`~nnsos.check.binding.sample_graph`); and the loop is re-simulated with a fresh seed and
+searched for violations (:mod:`nnsos.check.falsify`). The verdict is ``confirmed`` only when all of that passes.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from nnsos.check.falsify import _rebuild, _state_function, _Uncheckable, resimulate
-from nnsos.check.falsify import REL_TOL, _initial_states, _margins, falsify  # noqa: F401  (re-exported)
+from typing import Callable, Iterable
+
+from nnsos.check.binding import bind_certificate, rebuild_sets, sample_graph
+from nnsos.check.falsify import RebuiltProblem, Uncheckable, resimulate, state_function
 from nnsos.errors import InputError
+from nnsos.models.semialgebraic import SuccessorSets
 from nnsos.poly.polynomial import Polynomial
 
 EPS = float(np.finfo(float).eps)
@@ -104,6 +110,12 @@ def _gamma(k: float) -> float:
 
 
 # ------------------------------------------------------------------------------------------- evaluator
+def _triple(polys: Iterable[Polynomial]) -> tuple[Polynomial, Polynomial, Polynomial]:
+    """The (value, magnitudes, counts) triple from an iterable of exactly three polynomials."""
+    v, m, k = polys
+    return v, m, k
+
+
 class _Evaluator:
     """Rebuilds one identity as (value, magnitudes, counts) polynomials; records Gram leaves and signs."""
 
@@ -124,7 +136,7 @@ class _Evaluator:
             if np.any(vals[nonneg] < 0):
                 self.negative_values.append(f"{','.join(node.get('vars', []))} = {vals[nonneg].min():.3g}")
             c = scale * vals
-            return tuple(Polynomial.from_terms(basis, v, nvars=self.nvars) for v in (c, np.abs(c), (c != 0) * 1.0))
+            return _triple(Polynomial.from_terms(basis, v, nvars=self.nvars) for v in (c, np.abs(c), (c != 0) * 1.0))
         if op == "gram":
             g = node["gram"]
             basis, q = _gram(g, self.nvars, f"{self.where}.gram[{g.get('block')}]")
@@ -134,7 +146,7 @@ class _Evaluator:
             out = [Polynomial.zero(self.nvars)] * 3
             for t in node["terms"]:
                 out = [a + b for a, b in zip(out, self.run(t))]
-            return tuple(out)
+            return _triple(out)
         if op == "scale":
             f = float(_floats(node["factor"], self.where))
             v, m, k = self.run(node["term"])
@@ -143,6 +155,9 @@ class _Evaluator:
             p = _poly(node["poly"], f"{self.where}.mul")
             v, m, k = self.run(node["term"])
             return v * p, m * p.abs_coefs(), k * _ones(p)
+        if op == "product":  # a fixed factor times a term: both trees are rebuilt, their grams checked
+            (v1, m1, k1), (v2, m2, k2) = self.run(node["factor"]), self.run(node["term"])
+            return v1 * v2, m1 * m2, k1 * k2
         if op == "compose":
             subs = [_poly(s, f"{self.where}.compose") for s in node["subs"]]
             v, m, k = self.run(node["term"])
@@ -151,8 +166,8 @@ class _Evaluator:
             v, m, k = self.run(node["term"])
             exps = _exps(node["exponents"], v.nvars, f"{self.where}.functional")
             w = _floats(node["weights"], f"{self.where}.functional")
-            vals = [float(np.dot(ww, [p.coefficient(e) for e in exps])) for p, ww in ((v, w), (m, np.abs(w)), (k, w != 0))]
-            return tuple(Polynomial.constant(self.nvars, c) for c in vals)
+            sums = [float(np.dot(ww, [p.coefficient(e) for e in exps])) for p, ww in ((v, w), (m, np.abs(w)), (k, w != 0))]
+            return _triple(Polynomial.constant(self.nvars, c) for c in sums)
         raise InputError(f"result.json: {self.where}: unknown expression node {op!r}")
 
 
@@ -201,7 +216,10 @@ def check_identity(con: dict, nvars: int, label: str) -> dict:
             value, mag = value - _gram_poly(basis, q), mag + _gram_poly(basis, np.abs(q))
             count = count + _gram_poly(basis, (q != 0) * 1.0)
         counts = _coef_map(count)
-        resid, bound = _coef_map(value), {e: _gamma(counts.get(e, 0.0)) * c for e, c in _coef_map(mag).items()}
+        eta = 2.0 ** -1074  # products below the normal range have an absolute, not a relative, error
+        resid = _coef_map(value)
+        bound = {e: _gamma(counts.get(e, 0.0)) * c + (counts.get(e, 0.0) + 1) * DEPTH * eta
+                 for e, c in _coef_map(mag).items()}
         out["residual_max"] = max((abs(c) for c in resid.values()), default=0.0)
         out["rounding_bound"] = max(bound.values(), default=0.0)
         if any(e not in bound for e in resid):
@@ -316,6 +334,31 @@ def _binding(data: dict, certs: dict) -> dict:
     return out
 
 
+def _loop_binding(data: dict, certs: dict, loop, region: list[Polynomial], samples: int, seed: int) -> dict:
+    """Bind every certificate to the rebuilt loop and sample the true graph into its sets (per label)."""
+    out: dict = {}
+    for label, cert in certs.items():
+        claimed = []
+        if isinstance(cert.get("loop"), dict):
+            sets = rebuild_sets(loop, cert["loop"])
+            base = sets.base if isinstance(sets, SuccessorSets) else sets
+            cvars, lifting = list(sets.names), base.lifting_table()
+        else:
+            cvars, lifting = list(cert["vars"]), {}
+        for key in ("lyapunov", "region"):
+            if data.get(key) is not None:
+                p = _in_cert_vars(Polynomial.from_dict(data[key]), list(data[key]["vars"]), cvars, lifting)
+                claimed += [p] if p is not None else []
+        try:
+            binding = bind_certificate(cert, loop, region=region, claimed=claimed, label=str(label))
+            graph = sample_graph(cert, loop, max(samples, 10_000), seed=seed) if "loop" in cert else None
+        except (KeyError, TypeError, IndexError, AttributeError) as exc:
+            raise InputError(f"result.json: certificate.{label}.loop: malformed entry ({type(exc).__name__}: "
+                             f"{exc})") from None
+        out[str(label)] = {"binding": binding, "graph": graph}
+    return out
+
+
 # ------------------------------------------------------------------------------------------- driver
 def _certificates(data: dict) -> dict:
     certs = data.get("certificate")
@@ -328,13 +371,17 @@ def _certificates(data: dict) -> dict:
     return certs
 
 
-def recheck(data: dict, samples: int = 20_000, seed: int = 20_251_212, starts: int = 20) -> dict:
+def recheck(data: dict, samples: int = 20_000, seed: int = 20_251_212, starts: int = 20, *,
+            rebuild: Callable[[object], RebuiltProblem]) -> dict:
     """Re-check a loaded ``result.json`` from scratch (see the module docstring).
 
     Parameters
     ----------
     data
         The parsed ``result.json``.
+    rebuild
+        Turns ``data["source"]`` into the problem (its ``loop``, ``box``, ``region``, ``settings``), raising
+        :class:`~nnsos.errors.InputError` when it cannot (:func:`nnsos.sources.rebuild`).
     samples
         Initial states for the re-simulation and, separately, dense samples for the falsification.
     seed
@@ -346,8 +393,9 @@ def recheck(data: dict, samples: int = 20_000, seed: int = 20_251_212, starts: i
     -------
     dict
         ``identities`` (per identity: residual_max, gram_min_eig, margin_needed, sound, reason), ``sound``,
-        ``binding``, ``simulation``, ``falsification``, ``verdict`` (``"confirmed"`` or ``"rejected"``) and
-        ``reason``.
+        ``binding``, ``loop_binding`` (per certificate: the :func:`~nnsos.check.binding.bind_certificate` and
+        :func:`~nnsos.check.binding.sample_graph` reports), ``simulation``, ``falsification``, ``verdict``
+        (``"confirmed"`` or ``"rejected"``) and ``reason``.
 
     Raises
     ------
@@ -357,7 +405,8 @@ def recheck(data: dict, samples: int = 20_000, seed: int = 20_251_212, starts: i
     if not isinstance(data, dict) or not isinstance(data.get("verdict"), str):
         raise InputError("result.json: expected a mapping with a 'verdict' entry")
     out = {"problem": data.get("problem"), "claimed": data["verdict"], "method": data.get("method"),
-           "identities": [], "sound": False, "binding": None, "simulation": None, "falsification": None}
+           "identities": [], "sound": False, "binding": None, "loop_binding": None, "simulation": None,
+           "falsification": None}
     if data["verdict"] not in ("GAS", "LAS"):
         return {**out, "verdict": "rejected", "reason": f"nothing to check: verdict {data['verdict']}"}
     certs = _certificates(data)
@@ -374,21 +423,25 @@ def recheck(data: dict, samples: int = 20_000, seed: int = 20_251_212, starts: i
         out["binding"] = {"checked": True, "ok": False, "reason": f"cannot bind V to the certificate: {exc}"}
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise InputError(f"result.json: malformed lyapunov/region entry ({type(exc).__name__}: {exc})") from None
-    problem = _rebuild(data.get("source"))
+    problem = rebuild(data.get("source"))
     reasons = []
     if not out["sound"]:
         bad = [f"{i['certificate']}.{i['name']}: {i['reason']}" for i in out["identities"] if not i["sound"]]
         reasons.append("certificate not proven: " + "; ".join(bad[:3]))
     if not out["binding"]["ok"]:
         reasons.append(out["binding"]["reason"])
+    out["loop_binding"] = _loop_binding(data, certs, problem.loop, list(problem.region), samples, seed)
+    for label, rep in out["loop_binding"].items():
+        reasons += [f"{label}: {part['reason']}" for part in rep.values() if part is not None and not part["ok"]]
     try:
-        v = _state_function(v, data["lyapunov"]["vars"], problem.loop)
-        region = _state_function(region, data["region"]["vars"], problem.loop) if local else None
+        v_fn = state_function(v, data["lyapunov"]["vars"], problem.loop)
+        region_fn = None if region is None else state_function(region, data["region"]["vars"], problem.loop)
         method = str(data.get("method", "local" if local else "global"))
-        key = "local" if method.startswith("local") else method
-        steps = int(problem.settings.get(key, {}).get("steps", 30 if local else 10))
-        sim, fal, found = resimulate(problem, v, region, level, steps, samples, seed, starts)
-    except _Uncheckable as exc:
+        options = data.get("options")
+        recorded: dict = options if isinstance(options, dict) else {}
+        steps = int(recorded.get("steps", problem.settings.for_method(method).steps))  # the run's own steps
+        sim, fal, found = resimulate(problem, v_fn, region_fn, level, steps, samples, seed, starts)
+    except Uncheckable as exc:
         return {**out, "verdict": "rejected", "reason": "; ".join(reasons + [str(exc)])}
     out["simulation"], out["falsification"] = sim, fal
     if reasons + found:
@@ -396,5 +449,6 @@ def recheck(data: dict, samples: int = 20_000, seed: int = 20_251_212, starts: i
     return {**out, "verdict": "confirmed",
             "reason": (f"all {len(out['identities'])} identities proven independently, V and region "
                        f"{'match the certificate' if out['binding']['checked'] else 'not fully bound to it'}, "
+                       f"certificates bound to the rebuilt loop, "
                        f"re-simulation ({sim['n_samples']} "
                        f"samples) and falsification (worst margin {fal['worst_margin']:.3g}) clean")}

@@ -15,6 +15,8 @@ construction tree (:class:`~nnsos.poly.affine.Expr`) becomes nested dictionaries
 ``sum``        ``{"terms": [...]}`` (nested sums are flattened)
 ``scale``      ``{"factor": f, "term": T}``: ``f * T``
 ``mul``        ``{"poly": P, "term": T}``: ``T * P``
+``product``    ``{"factor": F, "term": T}``: ``T * F`` for a fixed expression ``F`` (a multiplier frozen at an
+               earlier program's proven point; its Gram leaves, blocks named ``fixed:<name>``, must be PSD)
 ``compose``    ``{"subs": [P_0, ...], "term": T}``: ``T(P_0, P_1, ...)``
 ``functional`` ``{"exponents", "weights", "term": T}``: the constant ``sum_k weights[k] * [z^exponents[k]] T``
 =============  ================================================================================================
@@ -25,12 +27,20 @@ never failed over its export; ``nnsos check`` refuses such a certificate as bad 
 A polynomial ``P`` is ``{"nvars", "exponents", "coefficients"}``. A constraint is ``{"name", "kind", "expr"}``
 with ``kind`` ``"sos"`` (``expr = nu^T Q nu`` for the remainder ``{"basis", "Q"}`` stored under
 ``"remainder"``), ``"zero"`` (``expr = 0``) or ``"nonneg"`` (the scalar ``expr >= 0``).
+
+The entry ``loop`` (:func:`loop_to_dict`) states the loop data the identities were built from: the constraint
+polynomials ``g >= 0``, ``h = 0``, the successor map and the options that built them, so that
+:mod:`nnsos.check.binding` can rebuild them from the problem's source and compare. It is ``None`` for a program
+in the state alone that uses no loop data (the two-step method's sublevel step when ``V`` depends on ``x`` only).
 """
 from __future__ import annotations
 
 import numpy as np
 
-from nnsos.poly.affine import ComposeExpr, ConstExpr, Expr, GramLeaf, LinearLeaf, MulExpr, ScaleExpr, SumExpr
+from nnsos.errors import InputError
+from nnsos.models.semialgebraic import LoopSets, SuccessorSets
+from nnsos.poly.affine import (ComposeExpr, ConstExpr, Expr, FixedGramLeaf, FunctionalExpr, GramLeaf, LinearLeaf,
+                               MulExpr, ProductExpr, ScaleExpr, SumExpr)
 from nnsos.poly.polynomial import Polynomial
 from nnsos.sos.program import SOSProgram
 
@@ -51,6 +61,67 @@ def poly_to_dict(poly: Polynomial) -> dict:
         JSON-ready lists.
     """
     return {"nvars": int(poly.nvars), "exponents": poly.exps.tolist(), "coefficients": poly.coefs.tolist()}
+
+
+def loop_to_dict(sets: LoopSets | SuccessorSets) -> dict:
+    """The loop data a program was built from, JSON-ready (the certificate's ``loop`` entry).
+
+    Parameters
+    ----------
+    sets
+        :class:`~nnsos.models.semialgebraic.LoopSets` (variables ``dz = [x, dlambda]``) or
+        :class:`~nnsos.models.semialgebraic.SuccessorSets` (``xi = [x, dlambda, dlambda+]``).
+
+    Returns
+    -------
+    dict
+        ``vars``, ``n``, ``lambda0``, ``g``, ``g_tags``, ``h``, ``h_tags``, ``xplus`` (polynomials in ``dz``),
+        ``valid_box`` (``[lo, hi]`` or ``None``), ``build`` (``eliminate``, ``bounds_box``, ``redundant``,
+        ``normalize``: arguments of :func:`~nnsos.models.semialgebraic.build_loop_sets` that rebuild the same
+        ``g`` and ``h``) and ``kind`` (``"loop"``); successor sets add ``g_plus``, ``h_plus``, ``next_subs``
+        (in ``xi``) and have ``kind`` ``"successor"``.
+
+    Notes
+    -----
+    :class:`LoopSets` does not store its build options; they are read off the sets: ``eliminate`` is false
+    exactly when an identity neuron was kept as a lifting variable, ``redundant`` true when a redundant bound
+    (tag ``:bound``) is present, ``normalize`` true when every ``g_i`` and ``h_j`` already has largest
+    coefficient 1 (normalising them again changes nothing), ``bounds_box`` is ``valid_box``. Options that cannot
+    be read off this way give the same sets either way.
+    """
+    succ = sets if isinstance(sets, SuccessorSets) else None
+    base: LoopSets = sets.base if isinstance(sets, SuccessorSets) else sets
+    loop = base.loop
+    kept_identity = any(loop.activations[i].is_identity for i in base.kept_neurons)
+    box = None if base.valid_box is None else [np.asarray(c, dtype=float).tolist() for c in base.valid_box]
+    polys = list(base.g) + list(base.h)
+    out = {"kind": "loop", "vars": list(sets.names), "n": int(base.n), "lambda0": np.asarray(base.lambda0).tolist(),
+           "g": [poly_to_dict(p) for p in base.g], "g_tags": list(base.g_tags),
+           "h": [poly_to_dict(p) for p in base.h], "h_tags": list(base.h_tags),
+           "xplus": [poly_to_dict(p) for p in base.xplus], "valid_box": box,
+           "build": {"eliminate": not kept_identity, "bounds_box": box,
+                     "redundant": any(":bound" in t for t in base.g_tags),
+                     "normalize": bool(polys) and all(p.nterms == 0 or p.max_abs_coef() == 1.0 for p in polys)}}
+    if succ is not None:
+        out.update(kind="successor", g_plus=[poly_to_dict(p) for p in succ.g_plus],
+                   h_plus=[poly_to_dict(p) for p in succ.h_plus], next_subs=[poly_to_dict(p) for p in succ.next_subs])
+    return out
+
+
+def poly_from_dict(d: dict) -> Polynomial:
+    """Inverse of :func:`poly_to_dict`.
+
+    Raises
+    ------
+    InputError
+        ``d`` is not ``{"nvars", "exponents", "coefficients"}`` with matching sizes.
+    """
+    try:
+        n = int(d["nvars"])
+        return Polynomial.from_terms(np.asarray(d["exponents"], dtype=np.int64).reshape(-1, n),
+                                     np.asarray(d["coefficients"], dtype=float), nvars=n)
+    except (KeyError, TypeError, ValueError) as exc:
+        raise InputError(f"result.json: expected a polynomial {{nvars, exponents, coefficients}} ({exc})") from None
 
 
 class _Serializer:
@@ -86,6 +157,11 @@ class _Serializer:
             blk = self.blocks[expr.block]
             return {"op": "gram", "gram": {"block": blk.name, "basis": np.asarray(expr.basis).tolist(),
                                            "Q": self.gram(expr.block).tolist()}}
+        if isinstance(expr, FixedGramLeaf):
+            return {"op": "gram", "gram": {"block": f"fixed:{expr.name}", "basis": np.asarray(expr.basis).tolist(),
+                                           "Q": np.asarray(expr.q, dtype=float).tolist()}}
+        if isinstance(expr, ProductExpr):
+            return {"op": "product", "factor": self.node(expr.factor), "term": self.node(expr.term)}
         if isinstance(expr, SumExpr):
             return {"op": "sum", "terms": [self.node(t) for t in _flatten_sum(expr)]}
         if isinstance(expr, ScaleExpr):
@@ -94,7 +170,7 @@ class _Serializer:
             return {"op": "mul", "poly": poly_to_dict(expr.poly), "term": self.node(expr.term)}
         if isinstance(expr, ComposeExpr):
             return {"op": "compose", "subs": [poly_to_dict(s) for s in expr.subs], "term": self.node(expr.term)}
-        if type(expr).__name__ == "FunctionalExpr":  # scalar: sum_k weights[k] * coefficient of z^exps[k] in term
+        if isinstance(expr, FunctionalExpr):  # scalar: sum_k weights[k] * coefficient of z^exps[k] in term
             return {"op": "functional", "exponents": np.asarray(expr.exps).tolist(),
                     "weights": np.asarray(expr.weights, dtype=float).tolist(), "term": self.node(expr.term)}
         # never fail the run over the certificate's export: ``nnsos check`` refuses this node instead
@@ -114,7 +190,7 @@ def _flatten_sum(expr: SumExpr) -> list[Expr]:
     return out
 
 
-def certificate_to_dict(program: SOSProgram, x: np.ndarray) -> dict:
+def certificate_to_dict(program: SOSProgram, x: np.ndarray, loop: LoopSets | SuccessorSets | None = None) -> dict:
     """Every constraint of ``program`` with the decision values ``x`` substituted, as JSON-ready dicts.
 
     Parameters
@@ -123,11 +199,15 @@ def certificate_to_dict(program: SOSProgram, x: np.ndarray) -> dict:
         A built SOS program.
     x
         Its decision vector as returned by the solver (program order).
+    loop
+        The loop sets the program was built from (written as ``loop``, :func:`loop_to_dict`); ``None`` for a
+        program in the state alone that uses no loop data (written as ``loop: None``).
 
     Returns
     -------
     dict
-        ``{"format", "vars", "nvars", "constraints": [...]}``; see the module docstring for the node format.
+        ``{"format", "vars", "nvars", "constraints": [...], "loop"}``; see the module docstring for the node
+        format.
         Non-finite numbers are left as floats (``write_json``'s sanitiser turns them into strings, which
         the re-check reads back as non-finite values and rejects).
     """
@@ -135,8 +215,9 @@ def certificate_to_dict(program: SOSProgram, x: np.ndarray) -> dict:
     constraints = []
     for con in program.constraints:
         entry = {"name": con.name, "kind": con.kind, "expr": ser.node(con.expr.expr)}
-        if con.kind == "sos":
+        if con.block is not None:  # kind "sos"
             entry["remainder"] = {"block": con.block.name, "basis": np.asarray(con.block.basis).tolist(),
                                   "Q": ser.gram(con.block.id).tolist()}
         constraints.append(entry)
-    return {"format": FORMAT, "vars": list(program.names), "nvars": int(program.nvars), "constraints": constraints}
+    return {"format": FORMAT, "vars": list(program.names), "nvars": int(program.nvars), "constraints": constraints,
+            "loop": None if loop is None else loop_to_dict(loop)}

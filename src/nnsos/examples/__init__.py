@@ -1,25 +1,35 @@
 """Built-in examples: the paper's problems as code, each a function returning a :class:`~nnsos.problem.Problem`."""
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Callable
 
 import numpy as np
 
+from nnsos.analysis.options import LocalOptions, SequentialOptions, Settings
 from nnsos.errors import InputError
 from nnsos.problem import Problem
 
 
 def _msd() -> Problem:
     from nnsos.examples import msd
+    from nnsos.report import plots
 
-    return Problem("msd", msd.build(), "global", box=(np.array([-6.0, -6.0]), np.array([6.0, 6.0])))
+    return Problem("msd", msd.build(), "global", box=(np.array([-6.0, -6.0]), np.array([6.0, 6.0])),
+                   figures=[lambda out: plots.activation_comparison(out / "activations.png")])
 
 
 def _counterexample() -> Problem:
     from nnsos.examples import counterexample
+    from nnsos.report import plots
+
+    def figure(out: Path) -> Path:
+        return plots.counterexample_figure(counterexample.paper_lyapunov(), counterexample.Q_BOUND,
+                                           out / "counterexample.png")
 
     return Problem("counterexample", counterexample.build(), "local", region=counterexample.region(),
-                   box=(np.array([-1.0]), np.array([1.0])), settings={"local": {"multiplier_degree": 6}})
+                   box=(np.array([-1.0]), np.array([1.0])), settings=Settings(local=LocalOptions(multiplier_degree=6)),
+                   figures=[figure])
 
 
 def _sat1d() -> Problem:
@@ -28,7 +38,7 @@ def _sat1d() -> Problem:
 
     (x,) = Polynomial.variables(1)
     return Problem("sat1d", saturated.sat1d(), "sequential", region=[2.25 - x * x],
-                   box=(np.array([-3.0]), np.array([3.0])), settings={"local": {"lyapunov_degree": 4}})
+                   box=(np.array([-3.0]), np.array([3.0])), settings=Settings(local=LocalOptions(lyapunov_degree=4)))
 
 
 def _sat_lqr() -> Problem:
@@ -37,7 +47,8 @@ def _sat_lqr() -> Problem:
 
     x1, x2 = Polynomial.variables(2)
     return Problem("sat_lqr", saturated.sat_lqr(), "sequential", region=[1.0 - x1 * x1 / 4.0 - x2 * x2],
-                   box=(np.array([-4.0, -2.0]), np.array([4.0, 2.0])), settings={"local": {"lyapunov_degree": 2, "multiplier_degree": 4}})
+                   box=(np.array([-4.0, -2.0]), np.array([4.0, 2.0])),
+                   settings=Settings(local=LocalOptions(lyapunov_degree=2, multiplier_degree=4)))
 
 
 def mpc_problem(epochs: int = 2000, samples_grid: int = 250, sequential: dict | None = None,
@@ -59,10 +70,10 @@ def mpc_problem(epochs: int = 2000, samples_grid: int = 250, sequential: dict | 
     q = 1.0 - x1 * x1 / (a * a) - x2 * x2 / (b * b)
 
     def post(problem: Problem, result) -> dict:
-        _, roa_area = empirical_roa(problem.loop, problem.box, grid=roa_grid, steps=300)
+        _, roa_area = empirical_roa(problem.loop, box, grid=roa_grid, steps=300)
         cert = result.extra.get("certified_area_in_box") or 0.0
         feas = float(meta["feasible_area"])
-        return {"areas": {"box": [problem.box[0].tolist(), problem.box[1].tolist()], "certified": cert,
+        return {"areas": {"box": [box[0].tolist(), box[1].tolist()], "certified": cert,
                           "mpc_feasible_set": feas, "empirical_roa": roa_area,
                           "certified_over_empirical": cert / roa_area if roa_area else None,
                           "certified_over_mpc_feasible": cert / feas if feas else None},
@@ -94,7 +105,8 @@ def mpc_problem(epochs: int = 2000, samples_grid: int = 250, sequential: dict | 
            "ls_tol": 0.005, **(sequential or {})}
     name = "mpc" if tuple(hidden) == (5, 5) else "mpc_" + "x".join(str(h) for h in hidden)
     return Problem(name, loop, "sequential", region=[q], box=box,
-                   settings={"sequential": seq, "local": {"lyapunov_degree": 2, "multiplier_degree": 4}},
+                   settings=Settings(sequential=SequentialOptions(**seq),
+                                     local=LocalOptions(lyapunov_degree=2, multiplier_degree=4)),
                    compare=("local",), postprocess=post,
                    curves=[(np.asarray(meta["feasible_polygon"]), "MPC feasible set")])
 

@@ -32,8 +32,6 @@ from scipy.special import expit
 from nnsos.errors import InputError
 from nnsos.models.activations import Activation, ActivationGraph, SoftplusApprox, register_activation
 from nnsos.models.error_bounds import cached_sup_error
-# re-exported: these lived here before nnsos.models.error_bounds was split off
-from nnsos.models.error_bounds import _SUP_CACHE, SAFETY_ABS, SAFETY_REL, minimax_c, sup_error_bound  # noqa: F401
 from nnsos.poly.polynomial import Polynomial
 
 C_TANH = 1.171  # minimax value for tanh (1.17086...); the paper's figure fig:ApproximateActivationFunctions
@@ -133,7 +131,7 @@ class ArctanApprox(_SigmoidalApprox):
         return {"c_arctan": self.c_arctan}
 
 
-class _Enclosure(Activation):
+class Enclosure(Activation):
     """Enclosure ``y = approx(v) + delta``, ``delta^2 <= Delta`` of a true activation (module docstring)."""
 
     n_aux: ClassVar[int] = 1
@@ -152,7 +150,8 @@ class _Enclosure(Activation):
         """Bound on ``|f - approx|`` for ``|v| >= x``."""
         raise NotImplementedError
 
-    def _derivatives(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def slopes(self, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(f'(v), approx'(v))``, each monotone on both half-lines (what :func:`sup_error_bound` needs)."""
         raise NotImplementedError
 
     def _approx_graph(self, v: Polynomial, y: Polynomial) -> ActivationGraph:
@@ -185,7 +184,7 @@ class _Enclosure(Activation):
         return ActivationGraph(ineq, base.eq, base.redundant)
 
 
-class _SigmoidalEnclosure(_Enclosure, _SigmoidalApprox):
+class _SigmoidalEnclosure(Enclosure, _SigmoidalApprox):
     """Enclosure of ``alpha + beta g(gamma v)`` for ``g`` odd, increasing, with limits ``+-1``.
 
     Monotone derivatives on each half-line: ``g'`` and ``lambda_tanh'`` both decrease in ``|u|``. Tail: for
@@ -234,10 +233,10 @@ class _SigmoidalEnclosure(_Enclosure, _SigmoidalApprox):
         return 1.0 / (self.gamma * max(1.0, self.c))
 
     def tail(self, x):
-        u = np.float64(self.gamma * x)
-        return float(self.beta * max(self._g_gap(u), self._lambda_gap(u)))
+        u = np.asarray(self.gamma * x, dtype=float)
+        return float(self.beta * np.maximum(self._g_gap(u), self._lambda_gap(u)))
 
-    def _derivatives(self, v):
+    def slopes(self, v):
         return self.derivative(v), self.approx_derivative(v)
 
     def _approx_graph(self, v, y):
@@ -325,7 +324,7 @@ class ArctanEnclosure(_SigmoidalEnclosure):
 
 @register_activation
 @dataclass
-class SoftplusEnclosure(_Enclosure):
+class SoftplusEnclosure(Enclosure):
     """True ``softplus(v) = ln(1 + e^v)`` enclosed around eq:softplusSAapprox.
 
     Graph in ``y' = y - delta``: ``y' >= 0, y' - v >= 0, y' (y' - v) = c_sp``, plus ``delta^2 <= Delta``.
@@ -362,7 +361,7 @@ class SoftplusEnclosure(_Enclosure):
         return np.log1p(np.exp(-np.abs(v))) - self._gap(v)
 
     def tail(self, x):
-        return float(max(np.log1p(np.exp(-x)), self._gap(np.float64(x))))
+        return float(np.maximum(np.log1p(np.exp(-x)), self._gap(np.asarray(x, dtype=float))))
 
     @property
     def slope_range(self) -> tuple[float, float]:
@@ -372,7 +371,7 @@ class SoftplusEnclosure(_Enclosure):
     def scale(self) -> float:
         return float(np.sqrt(self.c_sp))
 
-    def _derivatives(self, v):
+    def slopes(self, v):
         return self.derivative(v), self._approx.derivative(v)
 
     def _approx_graph(self, v, y):

@@ -28,7 +28,7 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 
 if TYPE_CHECKING:
-    from nnsos.models.enclosures import _Enclosure
+    from nnsos.models.enclosures import Enclosure
 
 SAFETY_REL, SAFETY_ABS = 1e-6, 1e-12
 _GRID_STEP, _GRID_REACH = 1e-4, 1e6  # sinh-grid step and reach, in units of the function's length scale
@@ -75,13 +75,13 @@ def sup_error_bound(error: Callable[[np.ndarray], np.ndarray],
     return best * (1 + SAFETY_REL) + SAFETY_ABS
 
 
-def cached_sup_error(act: _Enclosure) -> float:
+def cached_sup_error(act: Enclosure) -> float:
     """:func:`sup_error_bound` of the enclosure ``act``, computed once per ``(class name, parameters)``.
 
     Parameters
     ----------
     act
-        An enclosure of :mod:`nnsos.models.enclosures`; its ``error``, ``_derivatives``, ``tail``, ``scale``
+        An enclosure of :mod:`nnsos.models.enclosures`; its ``error``, ``slopes``, ``tail``, ``scale``
         and ``domain_bound`` are the arguments of :func:`sup_error_bound`, ``params()`` is the cache key.
 
     Returns
@@ -91,11 +91,11 @@ def cached_sup_error(act: _Enclosure) -> float:
     """
     key = (type(act).__name__, tuple(sorted(act.params().items())))
     if key not in _SUP_CACHE:
-        _SUP_CACHE[key] = sup_error_bound(act.error, act._derivatives, act.tail, act.scale, act.domain_bound)
+        _SUP_CACHE[key] = sup_error_bound(act.error, act.slopes, act.tail, act.scale, act.domain_bound)
     return _SUP_CACHE[key]
 
 
-def minimax_c(cls: type[_Enclosure], bracket: tuple[float, float] = (0.05, 5.0), **params) -> float:
+def minimax_c(cls: type[Enclosure], bracket: tuple[float, float] = (0.05, 5.0), **params) -> float:
     """The ``c`` minimising the rigorous error bound of enclosure class ``cls`` (e.g. ``C_ARCTAN``).
 
     Parameters

@@ -17,7 +17,7 @@ so that the import graph stays acyclic: this module never imports :mod:`nnsos.mo
 from __future__ import annotations
 
 import json
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 import scipy.linalg as sla
@@ -28,6 +28,7 @@ from nnsos.models.activations import (Activation, Identity, LeakyReLU, ReLU, Sat
                                       TanhApprox, make_activation)
 
 ActivationSpec = str | dict | Activation
+ActivationSpecs = ActivationSpec | Sequence[ActivationSpec]  # one for all neurons, or one each
 
 
 class SolveError(NNSOSError, RuntimeError):
@@ -61,18 +62,17 @@ def slope_range(act: Activation) -> tuple[float, float] | None:
     return table.get(type(act))
 
 
-def neuron_activations(name: str, activation: ActivationSpec | Sequence[ActivationSpec],
-                       n: int) -> tuple[Activation, ...]:
+def neuron_activations(name: str, activation: ActivationSpecs, n: int) -> tuple[Activation, ...]:
     """One activation per neuron of ``n``: ``activation`` is one specification for all or a list with one each.
 
     Errors name the entry as ``{name}.activation`` (wrong count) or ``{name}.<make_activation's message>``.
     """
-    if isinstance(activation, (list, tuple)) and len(activation) != n:
-        raise DimensionError(f"{name}.activation: expected {n} activations (one per neuron), "
-                             f"got {len(activation)}")
+    # anything but a list or tuple is one specification, which make_activation accepts or rejects
+    specs: list[Any] = list(activation) if isinstance(activation, (list, tuple)) else [activation] * n
+    if len(specs) != n:
+        raise DimensionError(f"{name}.activation: expected {n} activations (one per neuron), got {len(specs)}")
     try:
-        return (tuple(make_activation(a) for a in activation) if isinstance(activation, (list, tuple))
-                else (make_activation(activation),) * n)
+        return tuple(make_activation(a) for a in specs)
     except InputError as exc:
         raise InputError(f"{name}.{exc}") from None
 
@@ -149,7 +149,20 @@ class ImplicitNetwork:
         When neither sufficient condition of the module docstring holds (see :meth:`well_posed`).
     """
 
-    def __init__(self, activations: ActivationSpec | Sequence[ActivationSpec], *, D11: object, D12: object,
+    A: np.ndarray
+    B1: np.ndarray
+    B2: np.ndarray
+    C1: np.ndarray
+    C2: np.ndarray
+    D11: np.ndarray
+    D12: np.ndarray
+    D21: np.ndarray
+    D22: np.ndarray
+    b_x: np.ndarray
+    b_v: np.ndarray
+    b_u: np.ndarray
+
+    def __init__(self, activations: ActivationSpecs, *, D11: object, D12: object,
                  D21: object, D22: object = None, A: object = None, B1: object = None, B2: object = None,
                  C1: object = None, C2: object = None, b_x: object = None, b_v: object = None, b_u: object = None,
                  tol: float = 1e-12, max_iter: int = 10_000) -> None:
@@ -166,8 +179,8 @@ class ImplicitNetwork:
             expect_shape(f"ImplicitNetwork.{key}", value.shape, shape)
             value.setflags(write=False)
             setattr(self, key, value)
-        for key, size, value in (("b_x", nx, b_x), ("b_v", nphi, b_v), ("b_u", p, b_u)):
-            vec = np.zeros(size) if value is None else as_array(f"ImplicitNetwork.{key}", value, 1)
+        for key, size, raw in (("b_x", nx, b_x), ("b_v", nphi, b_v), ("b_u", p, b_u)):
+            vec = np.zeros(size) if raw is None else as_array(f"ImplicitNetwork.{key}", raw, 1)
             expect_shape(f"ImplicitNetwork.{key}", vec.shape, (size,))
             vec.setflags(write=False)
             setattr(self, key, vec)
@@ -215,7 +228,7 @@ class ImplicitNetwork:
         if unknown:
             raise WellPosednessError(f"implicit network: D11 is cyclic and neurons {unknown} have no known "
                                      "monotone slope bound, so well-posedness cannot be shown")
-        beta = np.array([s[1] for s in slopes])
+        beta = np.array([s[1] for s in slopes if s is not None])
         lam_min = -np.inf
         for scale in [beta] + ([np.ones_like(beta)] if np.all(beta <= 1) else []):
             Wt = self.D11 * scale[None, :]

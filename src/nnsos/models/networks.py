@@ -24,7 +24,8 @@ import numpy as np
 from nnsos.errors import DimensionError, InputError, expect_shape
 from nnsos.models import enclosures  # noqa: F401  (registers "tanh", "softplus", "sigmoid", "arctan", ...)
 from nnsos.models.activations import Activation
-from nnsos.models.implicit import ActivationBank, ActivationSpec, ImplicitNetwork, as_array, neuron_activations
+from nnsos.models.implicit import (ActivationBank, ActivationSpec, ActivationSpecs, ImplicitNetwork, as_array,
+                                   neuron_activations)
 from nnsos.models.implicit import SolveError, slope_range  # noqa: F401  (re-exported: public names of this module)
 
 
@@ -43,7 +44,7 @@ class Layer:
 
     @classmethod
     def build(cls, name: str, W: object, b: object = None,
-              activation: ActivationSpec | Sequence[ActivationSpec] = "identity") -> "Layer":
+              activation: ActivationSpecs = "identity") -> "Layer":
         """Validated layer; ``activation`` is one specification for the layer or a list with one per neuron."""
         W = as_array(f"{name}.W", W, 2)
         b = np.zeros(W.shape[0]) if b is None else as_array(f"{name}.b", b, 1)
@@ -64,7 +65,7 @@ class Layer:
         return all(a.is_identity for a in self.activations)
 
 
-def _with_output(layers: list[Layer]) -> list[Layer]:
+def with_output_layer(layers: list[Layer]) -> list[Layer]:
     """Append an identity output layer ``W = I`` when the last layer has a nonlinearity (exact)."""
     if layers and not layers[-1].is_affine:
         n = layers[-1].W.shape[0]
@@ -188,7 +189,7 @@ class FeedForward:
                                  f"{sorted(entry) if isinstance(entry, dict) else entry!r}")
             act = entry.get("activation", "identity")
             layers.append(Layer.build(f"layers[{i}]", entry["W"], entry.get("b"), act))
-        return cls(_with_output(layers))
+        return cls(with_output_layer(layers))
 
     def to_dict(self) -> dict:
         """Inverse of :meth:`from_dict` (plain lists, JSON-ready)."""
@@ -220,7 +221,7 @@ class FeedForward:
             raise InputError(f"{path}: no 'activations' array; pass activation=... for the hidden layers")
         else:
             acts = [activation] * (n - 1) + ["identity"]
-        return cls(_with_output([Layer.build(f"layers[{i}]", data[f"W{i}"], data.get(f"b{i}"), acts[i])
+        return cls(with_output_layer([Layer.build(f"layers[{i}]", data[f"W{i}"], data.get(f"b{i}"), acts[i])
                                  for i in range(n)]))
 
     def to_npz(self, path: str | Path) -> None:
@@ -236,7 +237,7 @@ class FeedForward:
         the pendulum benchmark of Yin et al. 2021, which has no biases).
         """
         path = Path(path)
-        files = []
+        files: list[Path] = []
         while (path / f"W{len(files) + 1}.csv").is_file():
             files.append(path / f"W{len(files) + 1}.csv")
         if not files:

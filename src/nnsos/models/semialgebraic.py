@@ -160,10 +160,10 @@ def build_loop_sets(loop: NeuralLoop, redundant: bool = True, normalize: bool = 
     zv = Polynomial.variables(nz)
     lambda0 = np.concatenate([w0[kept]] + aux0) if n_lam else np.zeros(0)
     # kept neuron outputs and auxiliaries in terms of dz
-    w_poly: list[Polynomial | None] = [None] * n_w
-    for k, i in enumerate(kept):
+    w_poly: dict[int, Polynomial] = {}  # neuron index -> output polynomial (kept first, eliminated below)
+    for k, i in enumerate(kept.tolist()):
         w_poly[i] = zv[n + k] + float(w0[i])
-    aux_polys, aux_slices, pos = [], [], n + kept.size
+    aux_polys, aux_slices, pos = [], [], int(n + kept.size)
     for k, size in enumerate(aux_sizes):
         aux_polys.append([zv[pos + j] + float(aux0[k][j]) for j in range(size)])
         aux_slices.append(slice(pos - n - kept.size, pos - n - kept.size + size))
@@ -174,11 +174,11 @@ def build_loop_sets(loop: NeuralLoop, redundant: bool = True, normalize: bool = 
         rhs_x = m @ loop.C[elim]
         rhs_k = m @ loop.D[np.ix_(elim, kept)]
         rhs_b = m @ loop.b[elim]
-        for r, i in enumerate(elim):
+        for r, i in enumerate(elim.tolist()):
             p = Polynomial.constant(nz, float(rhs_b[r]))
             for j in range(n):
                 p = p + zv[j] * float(rhs_x[r, j])
-            for k, jk in enumerate(kept):
+            for k, jk in enumerate(kept.tolist()):
                 p = p + w_poly[jk] * float(rhs_k[r, k])
             w_poly[i] = _exact_zero_constant(p - float(w0[i]), f"identity neuron {loop.neuron_names[i]}", True) + float(w0[i])
     x_polys = zv[:n]
@@ -194,7 +194,7 @@ def build_loop_sets(loop: NeuralLoop, redundant: bool = True, normalize: bool = 
         pre.append(_exact_zero_constant(p - v0i, f"pre-activation of {loop.neuron_names[i]}", True) + v0i)
     g, g_tags, h, h_tags = [], [], [], []
     bounds = None if bounds_box is None else interval_bounds(loop, *bounds_box)
-    for k, i in enumerate(kept):
+    for k, i in enumerate(kept.tolist()):
         act = loop.activations[i]
         graph = act.graph(pre[i], w_poly[i], aux_polys[k])
         label = loop.neuron_names[i]
@@ -217,9 +217,10 @@ def build_loop_sets(loop: NeuralLoop, redundant: bool = True, normalize: bool = 
         g = [p / p.max_abs_coef() if p.nterms else p for p in g]
         h = [p / p.max_abs_coef() if p.nterms else p for p in h]
     names = list(loop.state_names) + [f"d{loop.neuron_names[i]}" for i in kept]
-    for k, i in enumerate(kept):
+    for k, i in enumerate(kept.tolist()):
         names += [f"d{loop.neuron_names[i]}_aux{j}" for j in range(aux_sizes[k])]
-    box = None if bounds_box is None else tuple(np.asarray(c, dtype=float).reshape(-1) for c in bounds_box)
+    box = None if bounds_box is None else (np.asarray(bounds_box[0], dtype=float).reshape(-1),
+                                           np.asarray(bounds_box[1], dtype=float).reshape(-1))
     return LoopSets(loop, names, n, xplus, g, g_tags, h, h_tags, lambda0, kept, aux_slices, box)
 
 

@@ -16,7 +16,7 @@ from __future__ import annotations
 import functools
 import pickle
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
@@ -25,7 +25,7 @@ from nnsos.models.activations import Activation, LeakyReLU, ReLU, Saturation
 from nnsos.models.activations import SoftplusApprox as SpA
 from nnsos.models.activations import TanhApprox as TaA
 from nnsos.models.enclosures import C_SP, C_TANH, SigmoidEnclosure, SoftplusEnclosure, TanhEnclosure
-from nnsos.models.networks import FeedForward, Layer, _with_output
+from nnsos.models.networks import FeedForward, Layer, with_output_layer
 
 __all__ = ["SoftplusApprox", "TanhApprox", "from_torch", "from_state_dict", "load_state_dict_file"]
 
@@ -41,9 +41,9 @@ def _torch() -> Any:
 @functools.cache
 def _modules() -> dict[str, type]:
     """The torch modules :class:`TanhApprox` and :class:`SoftplusApprox`, built on first use."""
-    nn = _torch().nn
+    module: Any = _torch().nn.Module
 
-    class TanhApprox(nn.Module):
+    class TanhApprox(module):
         """``c x / sqrt(1 + (c x)^2)`` (eq:tanhSAapprox)."""
 
         def __init__(self, c_tanh: float = C_TANH) -> None:
@@ -57,7 +57,7 @@ def _modules() -> dict[str, type]:
         def extra_repr(self) -> str:
             return f"c_tanh={self.c_tanh}"
 
-    class SoftplusApprox(nn.Module):
+    class SoftplusApprox(module):
         """``x / 2 + sqrt(c_sp + x^2 / 4)`` (eq:softplusSAapprox)."""
 
         def __init__(self, c_sp: float = C_SP) -> None:
@@ -82,20 +82,22 @@ def __getattr__(name: str) -> type:
 def _activation(kind: str, params: Mapping[str, Any], where: str) -> Activation | None:
     """The nnsos activation for a torch-style ``kind`` (``None`` for identity)."""
     p = dict(params)
+    act: Activation | None
     if kind == "softplus":
         if p.pop("beta", 1.0) != 1.0:
             raise InputError(f"{where}: Softplus with beta != 1 is not supported; fold beta into the weights")
-        act = SoftplusEnclosure(**{k: p.pop(k) for k in ("c_sp", "domain_bound") if k in p})
+        act = softplus = SoftplusEnclosure(**{k: p.pop(k) for k in ("c_sp", "domain_bound") if k in p})
         t = float(p.pop("threshold", 20.0))
         # torch returns x for x > threshold; (t, t) lies in the enclosure iff lambda_sp(t) - t <= sqrt(Delta)
-        inside = act.domain_bound is not None and act.domain_bound <= t
-        if not inside and act.c_sp / (np.sqrt(act.c_sp + t * t / 4) + t / 2) > act.sup_error:
+        inside = softplus.domain_bound is not None and softplus.domain_bound <= t
+        if not inside and softplus.c_sp / (np.sqrt(softplus.c_sp + t * t / 4) + t / 2) > softplus.sup_error:
             raise InputError(f"{where}: Softplus threshold {t} is too small for the softplus enclosure")
     else:
-        makers = {"relu": ReLU, "identity": lambda: None, "tanh": TanhEnclosure, "sigmoid": SigmoidEnclosure,
-                  "tanhapprox": TaA, "softplusapprox": SpA,
-                  "leakyrelu": lambda negative_slope=0.01: LeakyReLU(float(negative_slope)),
-                  "hardtanh": lambda min_val=-1.0, max_val=1.0: Saturation(float(min_val), float(max_val))}
+        makers: dict[str, Callable[..., Activation | None]] = {
+            "relu": ReLU, "identity": lambda: None, "tanh": TanhEnclosure, "sigmoid": SigmoidEnclosure,
+            "tanhapprox": TaA, "softplusapprox": SpA,
+            "leakyrelu": lambda negative_slope=0.01: LeakyReLU(float(negative_slope)),
+            "hardtanh": lambda min_val=-1.0, max_val=1.0: Saturation(float(min_val), float(max_val))}
         if kind not in makers:
             raise InputError(f"{where}: unsupported layer type {kind!r}; supported: linear, "
                              f"{', '.join(sorted(makers))}, softplus")
@@ -124,7 +126,7 @@ def _assemble(items: Sequence[tuple[str, Any]]) -> FeedForward:
             layers[-1] = Layer.build(f"layers[{len(layers) - 1}]", layers[-1].W, layers[-1].b, payload)
     if not layers:
         raise InputError("the network has no Linear layer")
-    return FeedForward(_with_output(layers))
+    return FeedForward(with_output_layer(layers))
 
 
 def _numpy(t: Any) -> np.ndarray:
@@ -192,7 +194,8 @@ def from_state_dict(state_dict: Mapping[str, Any], architecture: Sequence[str | 
                              f"{type(architecture).__name__}")
         architecture.load_state_dict({k[len(prefix):]: v for k, v in state_dict.items() if k.startswith(prefix)})
         return from_torch(architecture)
-    used, items = set(), []
+    used: set[str] = set()
+    items: list[tuple[str, Any]] = []
     for i, entry in enumerate(architecture):
         spec = {"type": entry} if isinstance(entry, str) else dict(entry)
         if "type" not in spec:

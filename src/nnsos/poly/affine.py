@@ -12,6 +12,7 @@ floating-point error bound).
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Callable, Sequence
 
@@ -88,6 +89,22 @@ class GramLeaf(Expr):
         return Polynomial.from_terms(exps, q.ravel(), nvars=n)
 
 
+@dataclass(frozen=True, eq=False)
+class FixedGramLeaf(Expr):
+    """``nu^T Q nu`` for a fixed matrix ``Q`` (a multiplier frozen at an earlier program's proven point); the
+    checks prove ``Q`` PSD again, so the polynomial is proven SOS wherever it is used."""
+
+    basis: np.ndarray
+    q: np.ndarray
+    name: str
+
+    def evaluate(self, x, gram, mode="value"):
+        q = _num(self.q, mode)
+        s, n = self.basis.shape
+        exps = (self.basis[:, None, :] + self.basis[None, :, :]).reshape(s * s, n)
+        return Polynomial.from_terms(exps, q.ravel(), nvars=n)
+
+
 @dataclass(frozen=True)
 class SumExpr(Expr):
     """Sum of terms."""
@@ -125,6 +142,18 @@ class MulExpr(Expr):
 
 
 @dataclass(frozen=True)
+class ProductExpr(Expr):
+    """``term * factor`` for a fixed expression ``factor`` (one without decision variables, see
+    :meth:`AffinePoly.freeze`), kept as a tree so that the checks see how the factor is built."""
+
+    term: Expr
+    factor: Expr
+
+    def evaluate(self, x, gram, mode="value"):
+        return self.term.evaluate(x, gram, mode) * self.factor.evaluate(x, gram, mode)
+
+
+@dataclass(frozen=True)
 class ComposeExpr(Expr):
     """``term(subs)``: substitution of fixed polynomials for the variables."""
 
@@ -147,6 +176,19 @@ class FunctionalExpr(Expr):
         p = self.term.evaluate(x, gram, mode)
         coefs = np.array([p.coefficient(e) for e in self.exps])
         return Polynomial.constant(p.nvars, float(_num(self.weights, mode) @ coefs))
+
+
+def _frozen(expr: Expr, x: np.ndarray, gram: GramProvider, names: dict[int, str]) -> Expr:
+    """``expr`` with its decision leaves replaced by their values at ``x`` (see :meth:`AffinePoly.freeze`)."""
+    if isinstance(expr, GramLeaf):
+        return FixedGramLeaf(expr.basis, np.array(gram(expr.block), dtype=float), names.get(expr.block, str(expr.block)))
+    if isinstance(expr, LinearLeaf):
+        return ConstExpr(expr.evaluate(x, gram))
+    if isinstance(expr, SumExpr):
+        return SumExpr(tuple(_frozen(t, x, gram, names) for t in expr.terms))
+    if isinstance(expr, (ScaleExpr, MulExpr, ComposeExpr, FunctionalExpr, ProductExpr)):
+        return dataclasses.replace(expr, term=_frozen(expr.term, x, gram, names))
+    return expr
 
 
 # ---------------------------------------------------------------------------------------------- affine poly
@@ -205,6 +247,36 @@ class AffinePoly:
         """Number of decision-variable columns."""
         return self.A.shape[1]
 
+    @property
+    def is_fixed(self) -> bool:
+        """No decision variable occurs (a fixed polynomial with its construction tree)."""
+        return self.A.nnz == 0
+
+    def fixed_value(self) -> Polynomial:
+        """The polynomial of a fixed affine polynomial (:attr:`is_fixed`)."""
+        if not self.is_fixed:
+            raise PolynomialInvariantError("fixed_value of an affine polynomial with decision variables")
+        return Polynomial.from_terms(self.exps, self.b, nvars=self.nvars)
+
+    def freeze(self, x: np.ndarray, gram: GramProvider, names: dict[int, str] | None = None) -> "AffinePoly":
+        """This polynomial at decision values ``x``, as a fixed affine polynomial whose tree keeps the structure:
+        Gram leaves become :class:`FixedGramLeaf` (their matrices from ``gram``), linear leaves constants.
+
+        Parameters
+        ----------
+        x
+            Decision values (e.g. the point an identity check proved).
+        gram
+            Block id -> Gram matrix at ``x`` (the matrices that check proved PSD).
+        names
+            Block id -> name, recorded in the fixed leaves.
+        """
+        if self.is_fixed:
+            return self
+        value = self.value(x)
+        return AffinePoly(value.exps.copy(), sp.csr_matrix((value.nterms, self.ndec)), value.coefs.copy(),
+                          _frozen(self.expr, x, gram, names or {}))
+
     def decision_indices(self) -> np.ndarray:
         """Decision variables that occur."""
         return np.unique(self.A.indices)
@@ -253,8 +325,13 @@ class AffinePoly:
     def __rsub__(self, other: "Polynomial | float") -> "AffinePoly":
         return (-self) + other
 
-    def __mul__(self, other: "Polynomial | float") -> "AffinePoly":
+    def __mul__(self, other: "AffinePoly | Polynomial | float") -> "AffinePoly":
         if isinstance(other, AffinePoly):
+            if other.is_fixed:
+                product = self * other.fixed_value()
+                return AffinePoly(product.exps, product.A, product.b, ProductExpr(self.expr, other.expr))
+            if self.is_fixed:
+                return other * self
             raise PolynomialInvariantError("the product of two affine polynomials is not affine in the decision variables")
         if not isinstance(other, Polynomial):
             f = float(other)
@@ -305,6 +382,8 @@ class AffinePoly:
     # ----------------------------------------------------------------- evaluation
     def value(self, x: np.ndarray) -> Polynomial:
         """The polynomial for decision values ``x`` (matrix path, used by the solver side)."""
+        if self.is_fixed:  # no decision variable: any decision vector (of any program) gives the same value
+            return self.fixed_value()
         x = np.asarray(x, dtype=float)
         coefs = self.A @ x[: self.ndec] + self.b
         return Polynomial.from_terms(self.exps, coefs, nvars=self.nvars)

@@ -6,12 +6,13 @@ invariant as :class:`~nnsos.poly.polynomial.Polynomial`, without coefficients).
 from __future__ import annotations
 
 from itertools import combinations_with_replacement
+from math import comb
 from typing import Sequence
 
 import numpy as np
 from scipy.optimize import linprog
 
-from nnsos.errors import PolynomialInvariantError
+from nnsos.errors import PolynomialInvariantError, ProgramTooLarge
 from nnsos.poly.polynomial import unique_rows
 
 
@@ -21,6 +22,17 @@ def normalize_basis(exps: np.ndarray) -> np.ndarray:
     if exps.shape[0] == 0:
         return exps
     return unique_rows(exps)[0]
+
+
+MAX_MONOMIALS = 1_000_000  # rows of one dense basis; far above any Gram basis a solver could handle
+
+
+def monomial_count(nvars: int, max_degree: int, min_degree: int = 0) -> int:
+    """Number of monomials in ``nvars`` variables with ``min_degree <= degree <= max_degree`` (no list built)."""
+    if max_degree < min_degree:
+        return 0
+    below = comb(nvars + min_degree - 1, min_degree - 1) if min_degree > 0 else 0
+    return comb(nvars + max_degree, max_degree) - below
 
 
 def monomials(nvars: int, max_degree: int, min_degree: int = 0, variables: Sequence[int] | None = None) -> np.ndarray:
@@ -38,6 +50,11 @@ def monomials(nvars: int, max_degree: int, min_degree: int = 0, variables: Seque
     if min_degree < 0 or max_degree < min_degree:
         raise PolynomialInvariantError(f"invalid degree range [{min_degree}, {max_degree}]")
     variables = list(range(nvars)) if variables is None else [int(v) for v in variables]
+    count = monomial_count(len(variables), max_degree, min_degree)
+    if count > MAX_MONOMIALS:
+        raise ProgramTooLarge(f"monomial basis of degree {min_degree}..{max_degree} in {len(variables)} variables: "
+                              f"{count:,} monomials, more than {MAX_MONOMIALS:,}; lower the degrees",
+                              {"monomials": count, "max_monomials": MAX_MONOMIALS})
     rows = []
     for d in range(min_degree, max_degree + 1):
         for combo in combinations_with_replacement(variables, d):

@@ -282,11 +282,11 @@ class Polynomial:
     # ------------------------------------------------------------------ structure changes
     def embed(self, nvars: int, index_map: Sequence[int]) -> "Polynomial":
         """Re-express in ``nvars`` variables, variable ``i`` becoming variable ``index_map[i]``."""
-        index_map = np.asarray(index_map, dtype=np.int64)
-        if index_map.shape != (self.nvars,):
-            raise PolynomialInvariantError(f"index map needs {self.nvars} entries, got {index_map.shape[0]}")
+        targets = np.asarray(index_map, dtype=np.int64)
+        if targets.shape != (self.nvars,):
+            raise PolynomialInvariantError(f"index map needs {self.nvars} entries, got {targets.shape[0]}")
         exps = np.zeros((self.nterms, nvars), dtype=np.int64)
-        np.add.at(exps.T, index_map, self.exps.T)
+        np.add.at(exps.T, targets, self.exps.T)
         e, c = combine_terms(exps, self.coefs)
         return Polynomial(e, c, check=False)
 

@@ -3,7 +3,7 @@ the counterexample's figure (``fig:CounterexampleLASLyapunovDecrease``). All sav
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
 
 import matplotlib
 
@@ -24,8 +24,8 @@ def _grid(lo: np.ndarray, hi: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarra
 
 
 def phase_portrait(loop: NeuralLoop, lo: np.ndarray, hi: np.ndarray, path: Path, lyapunov: StateFn | None = None,
-                   regions: list[tuple[StateFn, float, str]] | None = None, title: str = "",
-                   extra_curves: list[tuple[np.ndarray, str]] | None = None) -> Path:
+                   regions: Sequence[tuple[StateFn, float, str]] = (), title: str = "",
+                   extra_curves: Sequence[tuple[np.ndarray, str]] = ()) -> Path:
     """Phase portrait of a 2-state loop (step directions and trajectories), level sets of ``V``, regions.
 
     ``lyapunov`` and the region functions map a batch of states to values (a polynomial in the state, or
@@ -50,12 +50,12 @@ def phase_portrait(loop: NeuralLoop, lo: np.ndarray, hi: np.ndarray, path: Path,
         levels = np.quantile(vals[vals > 0], [0.02, 0.05, 0.1, 0.2, 0.35, 0.55]) if np.any(vals > 0) else 6
         cs = ax.contour(f1, f2, vals, levels=levels, colors="tab:red", linewidths=1.0)
         ax.clabel(cs, fontsize=7, fmt="%.3g")
-    for k, (poly, level, label) in enumerate(regions or []):
+    for k, (poly, level, label) in enumerate(regions):
         vals = poly(fpts).reshape(f1.shape)
         ax.contour(f1, f2, vals, levels=[level], colors=[plt.cm.viridis(k / max(1, len(regions) - 1))],
                    linewidths=1.6)
         ax.plot([], [], color=plt.cm.viridis(k / max(1, len(regions) - 1)), label=label)
-    for curve, label in extra_curves or []:
+    for curve, label in extra_curves:
         ax.plot(curve[:, 0], curve[:, 1], "k--", lw=1.4, label=label)
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])

@@ -35,17 +35,13 @@ def write_json(result: AnalysisResult, problem: Problem, path: Path) -> dict:
     """Write ``result.json`` and return the dictionary written."""
     data = {"problem": problem.name, "description": problem.description, "states": list(problem.loop.state_names),
             "source": problem.source, **result.to_dict()}
-    if result.certified:
-        from nnsos.check.serialize import certificate_to_dict
-
-        data["certificate"] = {label: certificate_to_dict(prog, x) for label, prog, x in result.certificates}
     data = jsonable(data)
     path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
     return data
 
 
 def make_figures(result: AnalysisResult, problem: Problem, out: Path) -> list[Path]:
-    """The figures that fit the problem: phase portrait (2 states), V and Q (1 state), example extras."""
+    """The figures that fit the problem: phase portrait (2 states), then the problem's own ``figures``."""
     figs: list[Path] = []
     lo, hi = problem.plot_box()
     if problem.loop.n == 2:
@@ -53,11 +49,11 @@ def make_figures(result: AnalysisResult, problem: Problem, out: Path) -> list[Pa
 
         sets = build_loop_sets(problem.loop)
         lyap = sets.evaluator(result.lyapunov, result.lyapunov_vars) if result.lyapunov is not None else None
-        regions = []
+        regions: list[tuple[plots.StateFn, float, str]] = []
         seq = result.extra.get("sequential", {}).get("regions", [])
         for rec in seq:
             regions.append((Polynomial.from_dict(rec["sigma_q_A"]), rec["alpha_A"], f"Q^A after iteration {rec['iteration']}"))
-        if result.region is not None and not seq:
+        if result.region is not None and result.region_level is not None and not seq:
             regions.append((sets.evaluator(result.region, result.region_vars), result.region_level, "certified region"))
         if result.method in ("local", "local-sdp-only", "reduced"):
             for i, q in enumerate(problem.region):
@@ -65,13 +61,7 @@ def make_figures(result: AnalysisResult, problem: Problem, out: Path) -> list[Pa
         figs.append(plots.phase_portrait(problem.loop, lo, hi, out / "phase_portrait.png", lyap, regions,
                                          title=f"{problem.name}: {result.verdict} ({result.method})",
                                          extra_curves=problem.curves))
-    if problem.name == "msd":
-        figs.append(plots.activation_comparison(out / "activations.png"))
-    if problem.name == "counterexample":
-        from nnsos.examples import counterexample
-
-        figs.append(plots.counterexample_figure(counterexample.paper_lyapunov(), counterexample.Q_BOUND,
-                                                out / "counterexample.png"))
+    figs.extend(draw(out) for draw in problem.figures)
     return figs
 
 

@@ -16,7 +16,7 @@ from typing import ClassVar
 import numpy as np
 
 from nnsos.errors import SolverUnavailableError
-from nnsos.sos.conic import ConicData
+from nnsos.solvers.standard_form import ConicData
 
 
 class Status(str, enum.Enum):
@@ -30,6 +30,7 @@ class Status(str, enum.Enum):
     TIME_LIMIT = "time_limit"
     ITERATION_LIMIT = "iteration_limit"
     SOLVER_ERROR = "solver_error"
+    OUT_OF_MEMORY = "out_of_memory"
 
     @property
     def has_solution(self) -> bool:
@@ -83,6 +84,31 @@ class SolverResult:
     message: str = ""
 
 
+SOLVER_FAILURES: tuple[type[BaseException], ...] = (ArithmeticError, ValueError, RuntimeError, MemoryError)
+"""Exceptions by which a solver call reports its own failure."""
+
+
+def is_solver_failure(exc: BaseException) -> bool:
+    """One of :data:`SOLVER_FAILURES`, or a Rust panic surfacing through pyo3 (``PanicException``, which
+    derives from ``BaseException``)."""
+    return isinstance(exc, SOLVER_FAILURES) or type(exc).__name__ == "PanicException"
+
+
+def failure_result(solver: str, exc: BaseException) -> SolverResult:
+    """The result of a solver call (or of assembly) that failed with ``exc``.
+
+    Allocation failures (NumPy's or SciPy's ``MemoryError``, a solver's "memory allocation ... failed")
+    give ``OUT_OF_MEMORY``, other failures ``SOLVER_ERROR``. A Rust allocation failure that *aborts* the
+    process (Clarabel: ``memory allocation of N bytes failed``, exit 134) cannot be caught;
+    :mod:`nnsos.sos.size` refuses such programs before they are built.
+    """
+    text = str(exc)
+    oom = isinstance(exc, MemoryError) or "memory allocation" in text.lower() or "out of memory" in text.lower()
+    status = Status.OUT_OF_MEMORY if oom else Status.SOLVER_ERROR
+    return SolverResult(status, None, solver, type(exc).__name__, 0.0,
+                        message=f"{type(exc).__name__}: {text}" if text else type(exc).__name__)
+
+
 class Backend:
     """Base class of solver backends; subclasses implement :meth:`_solve`."""
 
@@ -109,10 +135,16 @@ class Backend:
             raise SolverUnavailableError(
                 f"solver {self.NAME!r} is not available (needs {', '.join(self.REQUIRED_MODULES)}); "
                 f"install it or choose one of: {', '.join(available_backends())}")
+        return self.solve_guarded(data, options)
+
+    def solve_guarded(self, data: ConicData, options: SolverOptions) -> SolverResult:
+        """:meth:`_solve`, with solver failures turned into statuses (:func:`failure_result`)."""
         try:
             return self._solve(data, options)
-        except (ArithmeticError, ValueError, RuntimeError, MemoryError) as exc:
-            return SolverResult(Status.SOLVER_ERROR, None, self.NAME, type(exc).__name__, 0.0, message=str(exc))
+        except BaseException as exc:  # noqa: BLE001 - solver failures become statuses, the rest is re-raised
+            if not is_solver_failure(exc):
+                raise
+            return failure_result(self.NAME, exc)
 
     def map_status(self, raw: str) -> Status:
         """Translate the solver's status string (unknown strings become ``SOLVER_ERROR``)."""

@@ -19,8 +19,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from nnsos.solvers.base import Backend, SolverOptions, SolverResult, Status, register
-from nnsos.sos.conic import ConicData
-from nnsos.sos.program import svec_indices
+from nnsos.solvers.standard_form import ConicData, svec_indices
 
 
 def pinned_psd_entries(data: ConicData) -> tuple[np.ndarray, np.ndarray]:

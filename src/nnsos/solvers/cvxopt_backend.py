@@ -3,7 +3,7 @@
 CVXOPT solves ``min c'x s.t. G x + s = h, A x = b, s in K`` with ``K`` a product of a non-negative cone
 (``dims['l']``), second-order cones (``dims['q']``, unused here) and PSD cones (``dims['s']``). Our
 equality rows go into ``A x = b`` unchanged; CVXOPT requires ``rank(A) = p``, so this backend declares
-``NEEDS_INDEPENDENT_ROWS`` and :func:`~nnsos.sos.conic.presolve` removes dependent rows first. The
+``NEEDS_INDEPENDENT_ROWS`` and :func:`~nnsos.solvers.standard_form.presolve` removes dependent rows first. The
 variable cones become ``G x + s = 0`` with ``G = -I`` on the non-negative entries and, for each PSD
 block, ``G`` mapping our ``svec`` to ``-vec(Q)``: CVXOPT stores a PSD cone of side ``k`` as *all* ``k*k``
 entries of the symmetric matrix in column-major order, without any scaling, so an off-diagonal ``svec``
@@ -29,10 +29,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from nnsos.solvers.base import Backend, SolverOptions, SolverResult, Status, register
-from nnsos.sos.conic import ConicData
-from nnsos.sos.program import svec_indices
-
-SQRT2 = float(np.sqrt(2.0))
+from nnsos.solvers.standard_form import SQRT2, ConicData, svec_indices
 
 UNKNOWN_RESIDUAL_TOL = 1e-6
 """Residual bound under which CVXOPT's ``'unknown'`` last iterate is still reported as ``INACCURATE``."""

@@ -24,7 +24,7 @@ from typing import Callable, ClassVar, Iterator
 import numpy as np
 
 from nnsos.solvers.base import Backend, SolverOptions, SolverResult, Status, get_backend, register
-from nnsos.sos.conic import ConicData
+from nnsos.solvers.standard_form import ConicData
 
 Responder = Callable[[ConicData, SolverOptions], SolverResult]
 Transform = Callable[[ConicData, np.ndarray], np.ndarray]
@@ -66,7 +66,7 @@ class MockBackend(Backend):
     def preset(cls, responder: Responder) -> Iterator[type["MockBackend"]]:
         """Context manager installing ``responder`` as the class-level answer, restoring the old one after."""
         old = cls.responder
-        cls.responder = staticmethod(responder)  # type: ignore[assignment]
+        cls.responder = staticmethod(responder)
         try:
             yield cls
         finally:
@@ -76,10 +76,7 @@ class MockBackend(Backend):
         """Like :meth:`Backend.solve`; an instance responder makes the backend available."""
         if self._responder is None:
             return super().solve(data, options)
-        try:
-            return self._solve(data, options)
-        except (ArithmeticError, ValueError, RuntimeError, MemoryError) as exc:
-            return SolverResult(Status.SOLVER_ERROR, None, self.NAME, type(exc).__name__, 0.0, message=str(exc))
+        return self.solve_guarded(data, options)
 
     def _solve(self, data: ConicData, options: SolverOptions) -> SolverResult:
         type(self).last_data = data

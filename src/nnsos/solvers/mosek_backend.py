@@ -24,10 +24,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from nnsos.solvers.base import Backend, SolverOptions, SolverResult, Status, register
-from nnsos.sos.conic import ConicData
-from nnsos.sos.program import svec_indices
-
-SQRT2 = float(np.sqrt(2.0))
+from nnsos.solvers.standard_form import SQRT2, ConicData, svec_indices
 
 
 def licence_found() -> bool:

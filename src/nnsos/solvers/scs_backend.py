@@ -22,7 +22,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from nnsos.solvers.base import Backend, SolverOptions, SolverResult, Status, register
-from nnsos.sos.conic import ConicData
+from nnsos.solvers.standard_form import ConicData
 
 MIN_ITERS = 100_000
 """Lower bound on SCS's ``max_iters`` (first-order methods need many iterations)."""

@@ -6,17 +6,27 @@ from the sparse matrices the solver saw) and decides whether the numbers *prove*
 
 1. **Multiplier blocks** (Gram blocks that are not an identity's remainder) must be PSD. A block whose
    computed smallest eigenvalue is below the eigenvalue error bound ``delta = 2 s eps ||Q||_F`` is lifted to
-   ``Q + t I`` with ``t = delta - lambda_min``, which is provably PSD; the lift changes the identities and so
-   enters their residuals below. Non-negative scalars are likewise raised to 0. Each lift is reported.
+   ``Q + t I`` with ``t = 2 delta - lambda_min``, which is provably PSD (with room for a later re-check); the
+   lift changes the identities and so enters their residuals below. Non-negative scalars are likewise raised
+   to 0. Each lift is reported. Fixed Gram matrices in the trees (multipliers frozen at an earlier program's
+   proven point, :class:`~nnsos.poly.affine.FixedGramLeaf`) are never lifted: each must be proven PSD as given.
 2. **Residual.** For an SOS identity ``p(x) = nu^T Q nu`` the residual ``r = p - nu^T Q nu`` is computed
    together with, per monomial, the sum of the magnitudes of all contributions and their number ``K``,
-   which bound the rounding error of the computation by ``gamma_{K + 64} * |contributions|``.
+   which bound the rounding error of the computation by ``gamma_{K + 64} * |contributions|`` plus
+   ``(K + 1) 64 eta`` for products that fall below the normal range (``eta = 2^-1074``, the smallest
+   subnormal: relative bounds fail there). The magnitudes are those of every product the check itself sums,
+   never of a sum computed before (so contributions that cancel exactly still count); a fixed polynomial that
+   was composed with ``x+`` must therefore enter the program as the composition of its construction tree
+   (:meth:`~nnsos.poly.affine.AffinePoly.compose`), not as the already-composed result. A residual larger than
+   this bound is real: e.g. a ``1e-30`` linear coefficient left in ``V`` where ``(I - A^T) b = 0`` forces
+   ``b = 0`` is a defect of that point (the refinement snaps such values to zero), not rounding.
 3. **Confinement and margin.** Residual on monomials outside ``{nu_i nu_j}`` cannot be covered by a PSD
    margin: it must vanish up to that rounding bound (a residual of rounding size there is accepted as
-   rounding: the one tolerance of the check, stated here on purpose). Inside, ``r = nu^T R nu`` for a matrix ``R`` built by placing each coefficient on one
-   pair ``(i, j)``; the identity is *sound* when ``lambda_min(Q) - eig_err(Q) > ||R||_F >= ||R||_2``, since
-   then ``p = nu^T (Q + R) nu`` with ``Q + R`` PSD.
-4. Zero identities must vanish up to rounding; scalar inequalities must hold with the rounding bound.
+   rounding: the one tolerance of the check, stated here on purpose). Inside, ``r = nu^T R nu`` for a matrix
+   ``R`` built by placing each coefficient on one pair ``(i, j)``; the identity is *sound* when
+   ``lambda_min(Q) - eig_err(Q) > ||R||_F >= ||R||_2``, since then ``p = nu^T (Q + R) nu`` with ``Q + R`` PSD.
+4. Zero identities must vanish up to rounding, each monomial within its own bound; scalar inequalities must
+   hold with the rounding bound.
 """
 from __future__ import annotations
 
@@ -24,12 +34,15 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from nnsos.poly.affine import Expr, FixedGramLeaf
 from nnsos.poly.basis import contains_rows, gram_support
 from nnsos.poly.polynomial import Polynomial, unique_rows
-from nnsos.sos.program import SOSProgram, live_rows, svec_indices
+from nnsos.solvers.standard_form import svec_indices
+from nnsos.sos.program import SOSProgram, live_rows
 
 EPS = float(np.finfo(float).eps)
 DEPTH = 64  # allowance for the multiplications along one product chain (degree, compositions)
+ETA = 2.0 ** -1074  # the smallest subnormal: twice the absolute error of one product below the normal range
 
 
 def _gamma(k: np.ndarray | float) -> np.ndarray | float:
@@ -37,9 +50,16 @@ def _gamma(k: np.ndarray | float) -> np.ndarray | float:
     return k * EPS / (1 - k * EPS)
 
 
+def rounding_bound(magnitude: np.ndarray | float, count: np.ndarray | float) -> np.ndarray:
+    """Bound on the rounding error of a sum of ``count`` products whose magnitudes sum to ``magnitude``:
+    ``gamma_{K + DEPTH} |contributions| + (K + 1) DEPTH eta`` where ``K > 0`` (0 without contributions)."""
+    k = np.asarray(count, dtype=float)
+    return _gamma(k) * np.asarray(magnitude, dtype=float) + np.where(k > 0, (k + 1) * DEPTH * ETA, 0.0)
+
+
 def _bound(abs_poly: Polynomial, count_poly: Polynomial, exps: np.ndarray) -> np.ndarray:
-    """Rounding-error bound ``gamma_{K + DEPTH} * |contributions|`` on the rows ``exps``."""
-    return _gamma(_coefs_on(count_poly, exps)) * _coefs_on(abs_poly, exps)
+    """:func:`rounding_bound` on the rows ``exps``."""
+    return rounding_bound(_coefs_on(abs_poly, exps), _coefs_on(count_poly, exps))
 
 
 @dataclass
@@ -105,7 +125,9 @@ def _lifted_values(program: SOSProgram, x: np.ndarray) -> tuple[np.ndarray, dict
             mult_min = lam if mult_min is None else min(mult_min, lam)
             delta = _eig_err(q)
             if live.size and lam < delta:
-                t = delta - lam
+                # to twice the bound: the lifted matrix stays provably PSD when it is checked again (Algorithm 1
+                # freezes it into problem B, nnsos check re-proves it)
+                t = 2.0 * delta - lam
                 q = q.copy()
                 q[live, live] += t
                 lifts[blk.name] = lifts.get(blk.name, 0.0) + t
@@ -157,7 +179,7 @@ def check_certificate(program: SOSProgram, x: np.ndarray | None) -> CertificateR
         value = con.expr.expr.evaluate(xl, provider)
         absval = con.expr.expr.evaluate(xl, provider, mode="abs")
         count = con.expr.expr.evaluate(xl, provider, mode="count")
-        if con.kind == "sos":
+        if con.block is not None:  # kind "sos"
             blk = con.block
             q = grams[blk.id]
             resid = value - _gram_poly(blk.basis, q)
@@ -171,17 +193,35 @@ def check_certificate(program: SOSProgram, x: np.ndarray | None) -> CertificateR
             ok = v >= bound
             checks.append(IdentityCheck(con.name, "nonneg", ok, 0.0, bound,
                                         reason="" if ok else f"scalar inequality violated: value {v:.3g}"))
-        else:
-            bound = float(_bound(absval, count, value.exps).max(initial=0.0)) if value.nterms else 0.0
-            rmax = value.max_abs_coef()
-            ok = rmax <= bound
-            checks.append(IdentityCheck(con.name, "zero", ok, rmax, bound,
-                                        reason="" if ok else f"identity residual {rmax:.3g} exceeds rounding bound {bound:.3g}"))
+        else:  # every monomial against its own bound (a large bound elsewhere covers nothing here)
+            bounds = _bound(absval, count, absval.exps)
+            excess = np.abs(_coefs_on(value, absval.exps)) - bounds
+            rmax, bound = value.max_abs_coef(), float(bounds.max(initial=0.0))
+            ok = not np.any(excess > 0) and bool(np.all(contains_rows(absval.exps, value.exps)))
+            why = "" if ok else f"identity residual {rmax:.3g} exceeds its rounding bound"
+            checks.append(IdentityCheck(con.name, "zero", ok, rmax, bound, reason=why))
+    for con, chk in zip(program.constraints, checks):
+        unproven = [leaf.name for leaf in fixed_grams(con.expr.expr) if _min_eig(leaf.q) - _eig_err(leaf.q) < 0]
+        if unproven:  # fixed multipliers are never lifted: they must be PSD as given
+            why = f"fixed Gram matrices {unproven} are not proven PSD"
+            chk.sound, chk.reason = False, f"{chk.reason}; {why}" if chk.reason else why
     sos_eigs = [c.gram_min_eig for c in checks if c.gram_min_eig is not None]
     bad = [c for c in checks if not c.sound]
     reason = "; ".join(f"{c.name}: {c.reason}" for c in bad[:3])
     return CertificateReport(not bad, max((c.residual_max for c in checks), default=0.0),
                              min(sos_eigs) if sos_eigs else None, checks, mult_min, lifts, reason)
+
+
+def fixed_grams(expr: Expr) -> list[FixedGramLeaf]:
+    """The fixed Gram leaves in a construction tree (multipliers frozen at an earlier proven point)."""
+    out, stack = [], [expr]
+    while stack:
+        e = stack.pop()
+        if isinstance(e, FixedGramLeaf):
+            out.append(e)
+        stack.extend(getattr(e, "terms", ()))
+        stack.extend(getattr(e, name) for name in ("term", "factor") if hasattr(e, name))
+    return out
 
 
 def _gram_poly(basis: np.ndarray, q: np.ndarray) -> Polynomial:

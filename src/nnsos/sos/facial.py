@@ -20,8 +20,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.optimize import linprog
 
-from nnsos.sos.conic import ConicData
-from nnsos.sos.program import svec_indices
+from nnsos.solvers.standard_form import ConicData, svec_indices
 
 
 @dataclass

@@ -1,16 +1,15 @@
 """SOS programs: decision variables, coefficient-matching constraints, objective.
 
 An :class:`SOSProgram` owns a decision vector ``x`` made of free scalars, non-negative scalars and Gram
-blocks. A Gram block of size ``s`` is stored as ``svec(Q)``: the upper triangle in column-major order
-(``(0,0), (0,1), (1,1), (0,2), ...``) with off-diagonal entries scaled by ``sqrt(2)``, so that
-``<Q, Q'> = svec(Q) . svec(Q')``. Constraints are coefficient-wise polynomial identities:
+blocks. A Gram block is stored as ``svec(Q)``, the convention of the conic standard form
+(:mod:`nnsos.solvers.standard_form`). Constraints are coefficient-wise polynomial identities:
 
 * ``add_zero(p)``: every coefficient of the affine polynomial ``p`` vanishes;
 * ``add_sos(p, basis)``: ``p = nu^T Q nu`` for a fresh PSD block ``Q`` on ``basis`` (the *remainder* block
   of the identity; the certificate check absorbs the identity's residual in it);
 * ``add_nonneg(s)``: a scalar affine expression is non-negative.
 
-:meth:`SOSProgram.to_conic` reduces the program to :class:`~nnsos.sos.conic.ConicData`, and
+:meth:`SOSProgram.to_conic` reduces the program to :class:`~nnsos.solvers.standard_form.ConicData`, and
 :meth:`SOSProgram.solve` runs a backend and returns a :class:`~nnsos.sos.solution.SOSSolution`.
 """
 from __future__ import annotations
@@ -23,8 +22,8 @@ import scipy.sparse as sp
 from nnsos.errors import InputError
 from nnsos.poly.affine import AffinePoly, GramLeaf, LinearLeaf
 from nnsos.poly.basis import normalize_basis
-
-SQRT2 = float(np.sqrt(2.0))
+from nnsos.sos.size import SizeGuard
+from nnsos.solvers.standard_form import SQRT2, smat, svec_indices
 
 
 @dataclass(frozen=True)
@@ -68,9 +67,9 @@ class Constraint:
 
     def solver_expr(self, gram_polys: dict[int, AffinePoly]) -> AffinePoly:
         """The affine polynomial whose coefficients the solver must drive to zero."""
-        if self.kind == "sos":
+        if self.block is not None:  # kind "sos"
             return self.expr - gram_polys[self.block.id]
-        if self.kind == "nonneg":
+        if self.slack is not None:  # kind "nonneg"
             return self.expr - self.slack
         return self.expr
 
@@ -83,27 +82,10 @@ class _Var:
     name: str
 
 
-def svec_indices(s: int) -> tuple[np.ndarray, np.ndarray]:
-    """Row and column of each ``svec`` entry (upper triangle, column-major)."""
-    cols = np.concatenate([np.full(j + 1, j) for j in range(s)]) if s else np.zeros(0, int)
-    rows = np.concatenate([np.arange(j + 1) for j in range(s)]) if s else np.zeros(0, int)
-    return rows, cols
-
-
 def live_rows(q: np.ndarray) -> np.ndarray:
     """Indices of the rows of ``q`` that are not identically zero (a zero row and column add nothing to
     ``nu^T Q nu``, so PSD-ness, margins and the Gram support are decided on the remaining principal sub-matrix)."""
     return np.flatnonzero(np.any(q != 0, axis=1))
-
-
-def smat(v: np.ndarray, s: int) -> np.ndarray:
-    """Symmetric matrix from its ``svec`` (inverse of the sqrt(2) scaling)."""
-    rows, cols = svec_indices(s)
-    q = np.zeros((s, s))
-    vals = np.where(rows == cols, v, v / SQRT2)
-    q[rows, cols] = vals
-    q[cols, rows] = vals
-    return q
 
 
 @dataclass
@@ -127,6 +109,7 @@ class SOSProgram:
     gram_polys: dict[int, AffinePoly] = field(default_factory=dict)
     objective: AffinePoly | None = None
     sense: str = "min"
+    size_guard: SizeGuard = field(default_factory=SizeGuard)
 
     def __post_init__(self) -> None:
         if not self.names:
@@ -163,6 +146,7 @@ class SOSProgram:
         s = basis.shape[0]
         if s == 0:
             raise InputError(f"Gram block {name!r}: empty monomial basis")
+        self.size_guard.add_block(s, name)  # before the block's affine polynomial exists (ProgramTooLarge)
         start = self._new("psd", s * (s + 1) // 2, name)
         block = GramBlock(len(self.blocks), name, basis, start, remainder)
         self.blocks.append(block)
@@ -238,10 +222,35 @@ class SOSProgram:
                 c, c0 = -c, -c0
         return c, c0
 
+    def reserve_block(self, side: int, name: str) -> None:
+        """Count a Gram block of at most ``side`` monomials that :meth:`add_sos` (or :meth:`sos_poly`) adds
+        later under ``name`` -- an identity's remainder, before the identity is formed.
+
+        Raises
+        ------
+        ProgramTooLarge
+            When the estimate with the reserved block exceeds the memory limit (:mod:`nnsos.sos.size`).
+        """
+        self.size_guard.reserve(side, name)
+
+    def check_size(self) -> dict:
+        """The size estimate with the constraint matrix's non-zeros and rows (upper bounds: before the
+        Gram polynomials are subtracted); raises ``ProgramTooLarge`` above the limit, else returns it."""
+        nnz = rows = 0
+        for con in self.constraints:
+            nnz += con.expr.A.nnz
+            rows += con.expr.exps.shape[0]
+            if con.block is not None:
+                nnz += self.gram_polys[con.block.id].A.nnz
+                rows += self.gram_polys[con.block.id].exps.shape[0]
+        self.size_guard.check("before assembly", nnz, rows)
+        return self.size_guard.summary(nnz, rows)
+
     def to_conic(self):
-        """Reduce to conic standard form; see :func:`nnsos.sos.conic.assemble`."""
+        """Reduce to conic standard form after the final size check; see :func:`nnsos.sos.conic.assemble`."""
         from nnsos.sos.conic import assemble
 
+        self.check_size()
         return assemble(self)
 
     def solve(self, solver: str = "clarabel", **options):

@@ -35,10 +35,9 @@ def outside_rows(program: SOSProgram, x: np.ndarray) -> tuple[np.ndarray, np.nda
             continue
         expr = con.solver_expr(program.gram_polys)
         mask = np.ones(expr.exps.shape[0], dtype=bool)
-        if con.kind == "sos":
-            blk = con.block
-            live = live_rows(blk.gram(x))
-            mask = ~contains_rows(gram_support(blk.basis[live]), expr.exps)
+        if con.block is not None:  # kind "sos": rows inside the remainder's support are absorbed by it
+            live = live_rows(con.block.gram(x))
+            mask = ~contains_rows(gram_support(con.block.basis[live]), expr.exps)
         if mask.any():
             a = expr.A[mask].toarray()
             full = np.zeros((a.shape[0], program.ndec))
@@ -67,19 +66,18 @@ def refine_free(program: SOSProgram, x: np.ndarray) -> tuple[np.ndarray, dict]:
     info are these relative residuals.
     """
     a, b = outside_rows(program, x)
-    info = {"rows": int(a.shape[0]), "before": 0.0, "after": 0.0}
     if a.shape[0] == 0:
-        return x, info
+        return x, {"rows": 0, "before": 0.0, "after": 0.0}
     scale = np.abs(a) @ np.abs(x) + np.abs(b)
     scale[scale == 0] = 1.0
     a, b = a / scale[:, None], b / scale
-    info["before"] = info["after"] = float(np.abs(a @ x - b).max(initial=0.0))
-    best = x
+    before = best_after = float(np.abs(a @ x - b).max(initial=0.0))
+    best, moved = x, ""
     for free_only in (True, False):
         cols = movable_columns(program, free_only)
         # a residual already at rounding level is left alone: a least-norm correction would only spread
         # tiny non-zeros over coefficients that are exactly zero now
-        if cols.size == 0 or info["after"] <= 1e-15:
+        if cols.size == 0 or best_after <= 1e-15:
             continue
         sub = a[:, cols]
         for _ in range(REFINE_PASSES):  # iterative refinement: each pass solves for the rounding left by the last
@@ -87,7 +85,33 @@ def refine_free(program: SOSProgram, x: np.ndarray) -> tuple[np.ndarray, dict]:
             x2 = best.copy()
             x2[cols] += delta
             after = float(np.abs(a @ x2 - b).max(initial=0.0))
-            if not after < info["after"]:
+            if not after < best_after:
                 break
-            best, info["after"], info["moved"] = x2, after, "free" if free_only else "all multipliers"
+            best, best_after, moved = x2, after, "free" if free_only else "all multipliers"
+    snapped = snap_zeros(program, a, best)
+    after = float(np.abs(a @ snapped - b).max(initial=0.0))
+    count = int(np.sum(snapped != best))
+    if count and after <= best_after:
+        best, best_after = snapped, after
+    info: dict = {"rows": int(a.shape[0]), "before": before, "after": best_after}
+    if moved:
+        info["moved"] = moved
+    if count and best is snapped:
+        info["snapped"] = count
     return best, info
+
+
+def snap_zeros(program: SOSProgram, a: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """``x`` with the movable variables of the rows ``a`` that lie below the resolution of ``x`` (``eps max|x|``)
+    set to exactly zero (kept by :func:`refine_free` only where no row gets worse).
+
+    A row whose exact solution is zero (the linear part ``b`` of a ``V`` whose linearisation has no eigenvalue 1:
+    ``(I - A^T) b = 0``) is met only by exact zeros; a least-squares correction leaves ``1e-30``-sized values
+    whose row then has a residual of its own size, a real one that the check rightly rejects.
+    """
+    cols = movable_columns(program, free_only=False)
+    cols = cols[np.any(a[:, cols] != 0, axis=0)]
+    tiny = cols[np.abs(x[cols]) <= np.finfo(float).eps * np.abs(x).max(initial=0.0)]
+    out = x.copy()
+    out[tiny] = 0.0
+    return out

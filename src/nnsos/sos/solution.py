@@ -1,8 +1,9 @@
 """Solving an SOS program end to end and mapping the answer back (the inverse half of the reduction chain).
 
-``solve_program``: program -> :func:`~nnsos.sos.conic.assemble` -> :func:`~nnsos.sos.conic.presolve` ->
-backend -> ``PresolveMap.to_full`` -> ``ConicMap.to_program`` -> :class:`SOSSolution`, whose Gram matrices
-and multiplier polynomials are what the certificate check (:mod:`nnsos.sos.certificate`) re-examines.
+``solve_program``: program -> :func:`~nnsos.sos.conic.assemble` ->
+:func:`~nnsos.solvers.standard_form.presolve` -> backend -> ``PresolveMap.to_full`` -> ``ConicMap.to_program``
+-> :class:`SOSSolution`, whose Gram matrices and multiplier polynomials are what the certificate check
+(:mod:`nnsos.sos.certificate`) re-examines.
 """
 from __future__ import annotations
 
@@ -13,8 +14,8 @@ import numpy as np
 
 from nnsos.poly.affine import AffinePoly
 from nnsos.poly.polynomial import Polynomial
-from nnsos.solvers.base import SolverOptions, SolverResult, Status, get_backend
-from nnsos.sos.conic import PresolveInfeasible, presolve
+from nnsos.solvers.base import SolverOptions, SolverResult, Status, failure_result, get_backend
+from nnsos.solvers.standard_form import PresolveInfeasible, presolve
 from nnsos.sos.facial import facial_reduce
 from nnsos.sos.program import GramBlock, SOSProgram
 from nnsos.sos.refine import refine_free
@@ -46,18 +47,25 @@ class SOSSolution:
         """A primal point is available (status optimal or inaccurate)."""
         return self.x is not None
 
+    @property
+    def point(self) -> np.ndarray:
+        """The primal point; raises ``ValueError`` when the solver returned none (see :attr:`ok`)."""
+        if self.x is None:
+            raise ValueError(f"no primal point to read: solver status {self.status.value}")
+        return self.x
+
     def gram(self, block: GramBlock | int) -> np.ndarray:
         """The Gram matrix of a block."""
         blk = self.program.blocks[block] if isinstance(block, int) else block
-        return blk.gram(self.x)
+        return blk.gram(self.point)
 
     def value(self, expr: AffinePoly) -> Polynomial:
         """Polynomial value of an affine expression at the solution."""
-        return expr.value(self.x)
+        return expr.value(self.point)
 
     def scalar(self, expr: AffinePoly) -> float:
         """Value of a scalar expression."""
-        return float(expr.value(self.x).coefficient([0] * expr.nvars))
+        return float(expr.value(self.point).coefficient([0] * expr.nvars))
 
 
 def solve_program(program: SOSProgram, solver: str = "clarabel", **options) -> SOSSolution:
@@ -66,13 +74,17 @@ def solve_program(program: SOSProgram, solver: str = "clarabel", **options) -> S
     facial = options.pop("facial_reduction", True)
     opts = options.pop("solver_options", None) or SolverOptions(**options)
     t0 = time.perf_counter()
-    data, cmap = program.to_conic()
-    fmap = None
-    if facial:
-        data, fmap = facial_reduce(data)
-    t1 = time.perf_counter()
     try:
+        data, cmap = program.to_conic()
+        fmap = None
+        if facial:
+            data, fmap = facial_reduce(data)
+        t1 = time.perf_counter()
         reduced, pmap = presolve(data, remove_dependent=backend.NEEDS_INDEPENDENT_ROWS)
+    except MemoryError as exc:  # NumPy/SciPy during assembly or presolve: a status, like the solver's own
+        res = failure_result(solver, exc)
+        return SOSSolution(program, res.status, None, res, {"assemble_s": time.perf_counter() - t0,
+                                                            "presolve_s": 0.0, "solve_s": 0.0})
     except PresolveInfeasible as exc:
         res = SolverResult(Status.INFEASIBLE, None, solver, "presolve", 0.0, message=str(exc))
         return SOSSolution(program, res.status, None, res, {"assemble_s": t1 - t0, "presolve_s": 0.0, "solve_s": 0.0})
@@ -86,7 +98,7 @@ def solve_program(program: SOSProgram, solver: str = "clarabel", **options) -> S
     if res.x is not None and res.status.has_solution:
         xc = pmap.to_full(res.x)
         x = cmap.to_program(fmap.to_full(xc) if fmap is not None else xc)
-    refine_info = {}
+    refine_info: dict = {}
     if x is not None:
         x, refine_info = refine_free(program, x)
     timing = {"assemble_s": t1 - t0, "presolve_s": t2 - t1, "solve_s": t3 - t2}

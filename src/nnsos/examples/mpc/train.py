@@ -16,6 +16,7 @@ import os
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.optimize import linprog
@@ -146,7 +147,8 @@ def train(data: MPCData, settings: TrainSettings | None = None, cache: str | os.
     mse = float(np.mean((forward(weights, data.x) - data.u) ** 2))
     torch.save(state, path_pt)
     tmp = path_npz.with_suffix(".tmp.npz")
-    np.savez(tmp, **weights, mse=mse, seconds=seconds, epochs=settings.epochs)
+    arrays: dict[str, Any] = {**weights, "mse": mse, "seconds": seconds, "epochs": settings.epochs}
+    np.savez(tmp, **arrays)
     tmp.replace(path_npz)
     return TrainedNet(weights, mse, seconds, False, key, path_pt, path_npz)
 

@@ -1,0 +1,441 @@
+"""Bind a certificate to its loop: are its identities the stability conditions *of this loop*?
+
+Proving the identities of a certificate (:mod:`nnsos.check.recheck`, :mod:`nnsos.sos.certificate`) says nothing
+about which loop they describe: the successor map, the constraint polynomials and the region are data inside
+the certificate. Two independent checks tie them to the loop rebuilt from scratch.
+
+:func:`bind_certificate` (coefficient-wise, to the rounding bound of :func:`difference`):
+
+(a) the certificate's ``loop`` entry (:func:`~nnsos.check.serialize.loop_to_dict`) equals the sets rebuilt
+    from the given loop with the recorded build options (variables, ``lambda0``, ``g``, ``h``, ``xplus``, tags,
+    ``valid_box``; ``g_plus``, ``h_plus``, ``next_subs`` for successor sets). Every option builds a valid
+    description of the same loop: redundant bounds hold, normalising is a positive scaling, eliminating an
+    identity neuron substitutes it exactly, and cuts (``bounds_box``) hold on ``valid_box``, which the
+    certificate must then prove contains its region (identities ``in_box_<state>``, as Algorithm 1 builds);
+(b) every node of every identity uses only loop data. The allowed polynomials of a ``mul`` node
+    (``term * poly``), read off the builders (``global_stability``, ``local_two_step``, ``reduced``,
+    ``sequential_sdp``, ``multipliers``), are
+
+    * a product of 1 to ``max_factors`` of the loop's inequalities (``g``, and ``g_plus`` for successor sets):
+      ``sigma_i g_i``, ``tau_i g_i``, the pair products ``g_i g_j`` and the ``S_g`` products of the reduced
+      parameterisation;
+    * one of its equalities (``h``, ``h_plus``): ``p_k h_k``;
+    * a stated region polynomial ``q_i`` of the problem (``Q = {q >= 0}``, local methods);
+    * ``c - f`` for a constant ``c`` and a claimed polynomial ``f``: the certified ``V`` (``gamma - V`` of the
+      two-step method's sublevel step) or region polynomial ``sigma_q`` (``alpha - sigma_q`` of Algorithm 1's
+      problem A, and the previous region in its containment identity);
+    * a constant ``>= 0`` (Algorithm 1's problem B: problem A's box multipliers ``c_k``, fixed).
+
+    A ``product`` node (``term * F``) multiplies by a *fixed expression* ``F``: problem B's ``m_V`` and ``m_Q``,
+    problem A's multipliers frozen at its proven point. ``F`` must be proven non-negative on the loop's set by
+    its own tree: sums, non-negative scalings and constants, Gram leaves (which the identity check proves PSD)
+    and products of the loop's inequalities (:meth:`_Allowed.factor_problem`).
+
+    Every ``compose`` node must substitute the loop's successor map (``xplus`` and the identity on the
+    lifting variables; ``next_subs`` for successor sets). A certificate that states no loop (``loop: None``)
+    may use neither. Anything else is rejected naming the node.
+
+    Part (b) applies to the identities that are hypotheses of the method's theorem (:data:`HYPOTHESES`, by
+    certificate label: each must be present); the others are auxiliary and reported as such. The one auxiliary
+    identity the methods build is Algorithm 1's ``containment`` (``Q^A`` inside ``Q^B``, eq:InvariantLocalAsymptoticStabilityQbSupersetConstraint):
+    it makes the regions grow and is no part of the stability argument.
+
+:func:`sample_graph` samples the true closed loop (the :class:`~nnsos.models.loop.NeuralLoop`'s forward pass)
+and checks that every sample lies in the certificate's own sets.
+"""
+from __future__ import annotations
+
+from itertools import combinations
+from typing import Iterator, Sequence
+
+import numpy as np
+
+from nnsos.check.serialize import poly_from_dict
+from nnsos.errors import InputError
+from nnsos.models.loop import NeuralLoop
+from nnsos.models.semialgebraic import LoopSets, SuccessorSets, build_loop_sets, with_successor
+from nnsos.poly.polynomial import Polynomial
+
+EPS = float(np.finfo(float).eps)
+REL_ROUND = 64 * EPS  # per-coefficient rounding allowance, relative to the coefficients compared
+ABS_ROUND = 8 * EPS  # ... plus a few units of the largest coefficient (cancellations to exactly zero)
+GRAPH_RTOL = 1e-8  # sample tolerance, relative to the magnitudes summed in an evaluation (see sample_graph)
+MAX_FACTORS = 3  # largest product of inequalities a multiplier may carry (reduced: max_factors, default 2)
+LoopLike = LoopSets | SuccessorSets
+HYPOTHESES: dict[str, tuple[str, ...]] = {
+    "decrease": ("decrease",),  # global: eq:SDPFormulationGlobalAsymptoticStability
+    "local_sdp": ("decrease",),  # two-step, step 1: eq:LocalLyapunovDecreaseCond on Q
+    "sublevel": ("sublevel",),  # two-step, step 2: eq:SublevelSetCond, one per q_i
+    "sequential": ("decrease", "invariance", "in_box_"),  # Algorithm 1: decrease, eq:BarrierCond, Q in the cuts' box
+}
+"""Per certificate label, the name prefixes of the identities that are hypotheses of the method's theorem (the
+first ones must occur; ``in_box_`` ones when the loop has box cuts)."""
+
+
+# ------------------------------------------------------------------------------------------- comparisons
+def difference(p: Polynomial, q: Polynomial) -> tuple[float, bool]:
+    """Largest coefficient difference of ``p`` and ``q`` and whether it is within the rounding bound.
+
+    Coefficient ``e`` may differ by ``REL_ROUND * (|p_e| + |q_e|) + ABS_ROUND * max(|p|, |q|)`` (``max`` over
+    all coefficients of both); polynomials in different numbers of variables never agree.
+    """
+    if p.nvars != q.nvars:
+        return float("inf"), False
+    d = p - q
+    if d.nterms == 0:
+        return 0.0, True
+    mags = {e.tobytes(): c for e, c in zip((p.abs_coefs() + q.abs_coefs()).exps, (p.abs_coefs() + q.abs_coefs()).coefs)}
+    scale = max(p.max_abs_coef() if p.nterms else 0.0, q.max_abs_coef() if q.nterms else 0.0)
+    ok = all(abs(c) <= REL_ROUND * mags.get(e.tobytes(), 0.0) + ABS_ROUND * scale for e, c in zip(d.exps, d.coefs))
+    return float(np.abs(d.coefs).max()), ok
+
+
+def _fit(p: Polynomial, nvars: int) -> Polynomial | None:
+    """``p`` in ``nvars`` variables (embedded, or trailing unused variables dropped); ``None`` if impossible."""
+    if p.nvars == nvars:
+        return p
+    if p.nvars < nvars:
+        return p.embed(nvars, list(range(p.nvars)))
+    if p.nterms and np.any(p.exps[:, nvars:]):
+        return None
+    return Polynomial(p.exps[:, :nvars].copy(), p.coefs.copy(), check=False) if p.nterms else Polynomial.zero(nvars)
+
+
+def _key(p: Polynomial) -> bytes:
+    return p.exps.tobytes() + bytes(str(p.exps.shape), "ascii")
+
+
+# ------------------------------------------------------------------------------------------- loop data
+def rebuild_sets(loop: NeuralLoop, entry: dict) -> LoopLike:
+    """The sets of ``loop`` built with the options recorded in a certificate's ``loop`` entry.
+
+    Raises
+    ------
+    InputError
+        The entry's ``build`` options are malformed.
+    """
+    try:
+        build = entry["build"]
+        lo_hi = build.get("bounds_box")
+        box = None if lo_hi is None else (np.asarray(lo_hi[0], dtype=float), np.asarray(lo_hi[1], dtype=float))
+        sets = build_loop_sets(loop, redundant=bool(build["redundant"]), normalize=bool(build["normalize"]),
+                               eliminate=bool(build["eliminate"]), bounds_box=box)
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        if isinstance(exc, InputError):
+            raise
+        raise InputError(f"result.json: certificate loop.build: expected {{eliminate, bounds_box, redundant, "
+                         f"normalize}} ({type(exc).__name__}: {exc})") from None
+    return with_successor(sets) if entry.get("kind") == "successor" else sets
+
+
+def _base(sets: LoopLike) -> LoopSets:
+    return sets.base if isinstance(sets, SuccessorSets) else sets
+
+
+def _recorded(sets: LoopLike) -> dict[str, list[Polynomial]]:
+    """The polynomial lists of the ``loop`` entry, computed from rebuilt sets."""
+    base = _base(sets)
+    out = {"g": list(base.g), "h": list(base.h), "xplus": list(base.xplus)}
+    if isinstance(sets, SuccessorSets):
+        out.update(g_plus=list(sets.g_plus), h_plus=list(sets.h_plus), next_subs=list(sets.next_subs))
+    return out
+
+
+def successor_subs(sets: LoopLike) -> list[Polynomial]:
+    """The substitution ``zeta -> zeta+`` of ``V(zeta+)``: ``xplus`` then the identity (``next_subs`` for ``xi``)."""
+    if isinstance(sets, SuccessorSets):
+        return list(sets.next_subs) + Polynomial.variables(sets.nxi)[sets.base.nz:]
+    return list(sets.xplus) + Polynomial.variables(sets.nz)[sets.n:]
+
+
+def _compare_entry(entry: dict, sets: LoopLike) -> tuple[list[str], float]:
+    """Part (a): differences between the recorded and the rebuilt loop data."""
+    base, problems, worst = _base(sets), [], 0.0
+    if list(entry.get("vars", [])) != list(sets.names):
+        problems.append(f"variables {entry.get('vars')} are not the loop's {list(sets.names)}")
+    if entry.get("n") != base.n or list(entry.get("g_tags", [])) != list(base.g_tags) or list(
+            entry.get("h_tags", [])) != list(base.h_tags):
+        problems.append("state count or constraint tags differ from the loop's")
+    lam = np.asarray(entry.get("lambda0", []), dtype=float)
+    if lam.shape != base.lambda0.shape or np.any(np.abs(lam - base.lambda0) > REL_ROUND * (1 + np.abs(base.lambda0))):
+        problems.append("equilibrium values lambda0 differ from the loop's")
+    box = entry.get("valid_box")
+    want = None if base.valid_box is None else [np.asarray(c, dtype=float).tolist() for c in base.valid_box]
+    if box != want:
+        problems.append(f"valid_box {box} is not the rebuilt {want}")
+    for key, polys in _recorded(sets).items():
+        got = entry.get(key)
+        if not isinstance(got, list) or len(got) != len(polys):
+            problems.append(f"{key}: expected {len(polys)} polynomials, got {len(got) if isinstance(got, list) else got}")
+            continue
+        for i, (d, p) in enumerate(zip(got, polys)):
+            diff, ok = difference(poly_from_dict(d), p)
+            worst = max(worst, diff if np.isfinite(diff) else worst)
+            if not ok:
+                problems.append(f"{key}[{i}] differs from the loop's (by {diff:.3g})")
+    return problems, worst
+
+
+# ------------------------------------------------------------------------------------------- tree nodes
+def _walk(node: dict, path: str) -> Iterator[tuple[dict, str]]:
+    """Every node below ``node`` with a readable path (iterative)."""
+    stack = [(node, path)]
+    while stack:
+        nd, p = stack.pop()
+        yield nd, p
+        for i, t in enumerate(nd.get("terms", [])):
+            stack.append((t, f"{p}.terms[{i}]"))
+        if "term" in nd:
+            stack.append((nd["term"], f"{p}.{nd['op']}"))
+
+
+class _Allowed:
+    """The polynomials a certificate in ``nvars`` variables may multiply by (see the module docstring)."""
+
+    def __init__(self, sets: LoopLike | None, nvars: int, region: Sequence[Polynomial] | None,
+                 claimed: Sequence[Polynomial] | None, max_factors: int) -> None:
+        self.nvars = nvars
+        base = None if sets is None else _base(sets)
+        ineqs = [] if base is None else list(base.g) + (list(sets.g_plus) if isinstance(sets, SuccessorSets) else [])
+        eqs = [] if base is None else list(base.h) + (list(sets.h_plus) if isinstance(sets, SuccessorSets) else [])
+        self.ineqs = [q for q in (_fit(p, nvars) for p in ineqs) if q is not None]
+        self.n = base.n if base is not None else nvars
+        self.index: dict[bytes, list[Polynomial]] = {}
+        for k in range(1, max_factors + 1):
+            for combo in combinations(range(len(self.ineqs)), k):
+                prod = Polynomial.constant(nvars, 1.0)
+                for i in combo:
+                    prod = prod * self.ineqs[i]
+                self.index.setdefault(_key(prod), []).append(prod)
+        self.products = {key: list(polys) for key, polys in self.index.items()}  # inequalities only: >= 0
+        for p in (q for q in (_fit(p, nvars) for p in eqs) if q is not None):
+            self.index.setdefault(_key(p), []).append(p)
+        self.region = None if region is None else [q for q in (_fit(p, nvars) for p in region) if q is not None]
+        self.claimed = None if claimed is None else [q for q in (_fit(p, nvars) for p in claimed) if q is not None]
+
+    def is_inequality_product(self, p: Polynomial) -> bool:
+        """``p`` is a product of 1 to ``max_factors`` of the loop's inequalities (so ``p >= 0`` on its set)."""
+        return any(difference(p, c)[1] for c in self.products.get(_key(p), []))
+
+    def factor_problem(self, factor: dict) -> str:
+        """``""`` when a fixed factor (a ``product`` node's) is proven non-negative on the loop's set by its tree:
+        sums, non-negative scalings and constants, Gram leaves (proven PSD by the identity check) and products
+        of the loop's inequalities; else what is wrong."""
+        stack = [factor]
+        while stack:
+            nd = stack.pop()
+            op = nd.get("op")
+            if op == "sum":
+                stack.extend(nd["terms"])
+            elif op == "scale" and float(nd["factor"]) >= 0:
+                stack.append(nd["term"])
+            elif op == "mul" and self.is_inequality_product(poly_from_dict(nd["poly"])):
+                stack.append(nd["term"])
+            elif op == "const":
+                p = poly_from_dict(nd["poly"])
+                if p.nterms and (p.degree > 0 or p.coefs.min() < 0):
+                    return "a constant that is not a non-negative number"
+            elif op != "gram":
+                return f"not built from SOS multipliers of the loop's inequalities (node {op!r})"
+        return ""
+
+    def why_not(self, p: Polynomial) -> str:
+        """``""`` when ``p`` is allowed, else what it is not."""
+        if any(difference(p, c)[1] for c in self.index.get(_key(p), [])):
+            return ""
+        if self.region is None or self.claimed is None:
+            return "" if self.n == 0 or p.nterms == 0 or not np.any(p.exps[:, self.n:]) else "a polynomial of the lifting variables"
+        if any(difference(p, q)[1] for q in self.region):
+            return ""
+        if p.nterms == 0 or (p.degree == 0 and p.coefs[0] >= 0):
+            return ""
+        for f in self.claimed:
+            c = p + f  # constant iff p = c - f
+            if difference(c, Polynomial.constant(self.nvars, c.coefficient([0] * self.nvars)))[1]:
+                return ""
+        return ("not a loop constraint, a product of them, a stated region polynomial, a non-negative constant, "
+                "nor c - V or c - sigma_q for the claimed V and region")
+
+
+def bind_certificate(cert: dict, loop: NeuralLoop, region: Sequence[Polynomial] | None = None,
+                     claimed: Sequence[Polynomial] | None = None, max_factors: int = MAX_FACTORS,
+                     label: str | None = None) -> dict:
+    """Prove that a certificate's identities use the data of ``loop`` (parts (a) and (b), module docstring).
+
+    Parameters
+    ----------
+    cert
+        One certificate as :func:`~nnsos.check.serialize.certificate_to_dict` writes it (a dict or parsed JSON).
+    loop
+        The closed loop, rebuilt from the result's source (``nnsos check``) or the run's own.
+    region
+        The problem's region polynomials ``q_i`` (in the state), and
+    claimed
+        the claimed ``V`` and region polynomial in the loop's shifted coordinates ``dz`` (or the state alone).
+        When either is ``None`` (a live run vouching for the polynomials it built itself), polynomials of the
+        state alone that are not loop constraints are accepted and counted under ``unchecked``.
+    max_factors
+        Largest product of inequalities allowed as one multiplied polynomial.
+    label
+        The certificate's label, selecting its hypotheses in :data:`HYPOTHESES` (``None``: every identity is one).
+
+    Returns
+    -------
+    dict
+        ``ok``, ``reason``, ``loop_max_difference`` (part (a)), ``mul_nodes``, ``compose_nodes``,
+        ``compose_max_difference``, ``unchecked``, ``auxiliary`` (identities part (b) does not apply to).
+    """
+    out: dict = {"ok": False, "reason": "", "loop_max_difference": None, "mul_nodes": 0, "compose_nodes": 0,
+           "compose_max_difference": 0.0, "unchecked": int(region is None or claimed is None), "auxiliary": []}
+    if "loop" not in cert:
+        return {**out, "reason": "certificate does not state its loop"}
+    entry, nvars, problems = cert["loop"], int(cert["nvars"]), list[str]()
+    names = {str(c.get("name")) for c in cert["constraints"]}
+    sets = None
+    if entry is not None:
+        sets = rebuild_sets(loop, entry)
+        problems, out["loop_max_difference"] = _compare_entry(entry, sets)
+        if list(cert["vars"]) != list(sets.names)[:nvars]:
+            problems.append(f"certificate variables {cert['vars']} are not the loop's {list(sets.names)}")
+        box = _base(sets).valid_box
+        missing = [] if box is None else [s for s in _base(sets).names[:_base(sets).n] if f"in_box_{s}" not in names]
+        if missing:
+            problems.append(f"cuts hold only on valid_box, but no identity proves the region inside it for {missing}")
+    elif list(cert["vars"]) != list(loop.state_names):
+        problems.append(f"a certificate without loop data must be in the states {list(loop.state_names)}")
+    allowed = _Allowed(sets, nvars, region, claimed, max_factors)
+    subs = None if sets is None else [_fit(p, nvars) for p in successor_subs(sets)[:nvars]]
+    prefixes = HYPOTHESES.get(str(label)) if label is not None else None
+    if label is not None and prefixes is None:
+        problems.append(f"unknown certificate {label!r}; known: {', '.join(HYPOTHESES)}")
+    for prefix in (prefixes or ()):
+        if prefix != "in_box_" and not any(nm.startswith(prefix) for nm in names):  # in_box_: checked above
+            problems.append(f"the theorem's identity {prefix!r} is missing")
+    for con in cert["constraints"]:
+        if prefixes is not None and not str(con.get("name")).startswith(prefixes):
+            out["auxiliary"].append(str(con.get("name")))
+            continue
+        for node, path in _walk(con["expr"], f"{con.get('name')}"):
+            if node["op"] == "mul":
+                out["mul_nodes"] += 1
+                why = allowed.why_not(poly_from_dict(node["poly"]))
+                if why:
+                    problems.append(f"mul node {path}: its polynomial is {why}")
+            elif node["op"] == "product":
+                out["mul_nodes"] += 1
+                why = allowed.factor_problem(node["factor"])
+                if why:
+                    problems.append(f"product node {path}: its fixed factor is {why}")
+            elif node["op"] == "compose":
+                out["compose_nodes"] += 1
+                got = [poly_from_dict(s) for s in node["subs"]]
+                if subs is None or len(got) != len(subs) or None in subs:
+                    problems.append(f"compose node {path}: substitution is not the loop's successor map")
+                    continue
+                diffs = [difference(g, s) for g, s in zip(got, subs) if s is not None]
+                out["compose_max_difference"] = max([out["compose_max_difference"]] + [d for d, _ in diffs])
+                if not all(ok for _, ok in diffs):
+                    problems.append(f"compose node {path}: substitution differs from the loop's successor map")
+    out["ok"], out["reason"] = not problems, "; ".join(problems[:4]) + (f" (+{len(problems) - 4} more)" if len(problems) > 4 else "")
+    return out
+
+
+# ------------------------------------------------------------------------------------------- sampling
+def _true_lift(loop: NeuralLoop, names: Sequence[str], n: int, x: np.ndarray) -> np.ndarray:
+    """``dz(x)`` for the variable names of a ``loop`` entry, from the loop's forward pass alone.
+
+    ``d<neuron>`` is the neuron's output and ``d<neuron>_aux<j>`` its activation's ``j``-th auxiliary value at
+    the pre-activation ``v = C x + D w + b``, each minus its value at the equilibrium ``x = 0``.
+    """
+    def values(xs: np.ndarray) -> np.ndarray:
+        w = loop.neurons(xs)
+        v = xs @ loop.C.T + w @ loop.D.T + loop.b
+        cols = [xs]
+        for nm in names[n:]:
+            neuron, _, aux = nm[1:].partition("_aux")
+            i = list(loop.neuron_names).index(neuron)
+            cols.append(w[:, [i]] if not aux else loop.activations[i].aux_values(v[:, i]).reshape(xs.shape[0], -1)[:, [int(aux)]])
+        return np.hstack(cols)
+
+    return values(x) - values(np.zeros((1, n)))
+
+
+def _excess(polys: Sequence[Polynomial], pts: np.ndarray, target: np.ndarray | None, sign: str) -> np.ndarray:
+    """Violation per sample and polynomial, in units of its tolerance (> 1 is a violation)."""
+    out = np.zeros((pts.shape[0], len(polys)))
+    apts = np.abs(pts)
+    for k, p in enumerate(polys):
+        val, mag = p(pts), p.abs_coefs()(apts)
+        ref = 0.0 if target is None else target[:, k]
+        tol = GRAPH_RTOL * (1.0 + mag + np.abs(ref))
+        bad = -val if sign == ">=" else np.abs(val - ref)
+        out[:, k] = bad / tol
+    return out
+
+
+def sample_graph(cert: dict, loop: NeuralLoop, n_samples: int = 10_000, seed: int = 0,
+                 box: tuple[np.ndarray, np.ndarray] | None = None) -> dict:
+    """Does the true closed loop lie in the sets the certificate's identities were proven on?
+
+    States are drawn uniformly in the recorded ``valid_box`` if any, else in ``box``, else at scales 0.1 to 100
+    (``[-s, s]^n``). For each, the loop's own forward pass (:meth:`~nnsos.models.loop.NeuralLoop.neurons`:
+    every neuron's output from its activation's ``forward``, pre-activations ``C x + D w + b``, auxiliary
+    values from ``aux_values``, next state :meth:`~nnsos.models.loop.NeuralLoop.step`) gives the true lifted
+    point, built from the variable names alone, not by the builder. :class:`NeuralLoop` keeps no reference to
+    the original network and plant objects: its forward pass (activations and ``F``) is what is evaluated.
+    The certificate's recorded ``g`` must be ``>= -tol``, ``h`` within ``tol`` of 0 and ``xplus`` within
+    ``tol`` of the true next state (successor sets: the same for ``g_plus``, ``h_plus`` and ``next_subs``
+    against the lifted next point), with ``tol = GRAPH_RTOL (1 + sum_k |c_k| |z^e_k| + |target|)`` per
+    evaluation: the rounding of a sum of those magnitudes, with a wide allowance for the forward pass (an
+    implicit network's fixed point is solved to 1e-12).
+
+    Returns
+    -------
+    dict
+        ``ok``, ``reason``, ``n_samples``, ``worst`` (per kind: the largest violation in units of its
+        tolerance, the constraint and the state).
+    """
+    if "loop" not in cert:
+        return {"ok": False, "reason": "certificate does not state its loop", "n_samples": 0, "worst": {}}
+    entry = cert["loop"]
+    if entry is None:
+        return {"ok": True, "reason": "", "n_samples": 0, "worst": {}, "note": "the certificate uses no loop data"}
+    n, names = int(entry["n"]), list(entry["vars"])
+    rng = np.random.default_rng(seed)
+    lo_hi = entry.get("valid_box") or (None if box is None else [np.asarray(c, dtype=float) for c in box])
+    if lo_hi is not None:
+        x = rng.uniform(np.asarray(lo_hi[0], dtype=float), np.asarray(lo_hi[1], dtype=float), size=(n_samples, n))
+    else:
+        scales = np.repeat([0.1, 1.0, 10.0, 100.0], -(-n_samples // 4))[:n_samples]
+        x = rng.uniform(-1.0, 1.0, size=(n_samples, n)) * scales[:, None]
+    successor = entry.get("kind") == "successor"
+    nz = len(names) - (len(names) - n) // 2 if successor else len(names)
+    with np.errstate(over="ignore", invalid="ignore"):
+        z = _true_lift(loop, names[:nz], n, x)
+        xp = loop.step(x)
+        zp = _true_lift(loop, names[:nz], n, xp)
+        polys = {k: [poly_from_dict(d) for d in entry.get(k, [])] for k in
+                 ("g", "h", "xplus", "g_plus", "h_plus", "next_subs")}
+        xi = np.hstack([z, zp[:, n:]])
+        checks = [("g", z, None, ">="), ("h", z, np.zeros((n_samples, len(polys["h"]))), "="), ("xplus", z, xp, "=")]
+        if successor:
+            checks += [("g_plus", xi, None, ">="), ("h_plus", xi, np.zeros((n_samples, len(polys["h_plus"]))), "="),
+                       ("next_subs", xi, zp, "=")]
+        worst, reasons = {}, []
+        for kind, pts, target, sign in checks:
+            if not polys[kind]:
+                continue
+            if any(p.nvars != pts.shape[1] for p in polys[kind]):
+                reasons.append(f"{kind}: polynomials are not in the {pts.shape[1]} loop variables")
+                continue
+            exc = _excess(polys[kind], pts, target, sign)
+            exc = np.where(np.isfinite(exc), exc, 0.0)  # overflow at the largest scales: no evidence either way
+            s, k = np.unravel_index(int(np.argmax(exc)), exc.shape)
+            worst[kind] = {"excess": float(exc[s, k]), "index": int(k), "state": x[s].tolist(),
+                           "violations": int(np.sum(np.any(exc > 1.0, axis=1)))}
+            if exc[s, k] > 1.0:
+                tags = entry.get(f"{kind[0]}_tags") if kind in ("g", "h", "g_plus", "h_plus") else None
+                what = f"{kind}[{k}]" + (f" ({tags[k]})" if tags and k < len(tags) else "")
+                reasons.append(f"{worst[kind]['violations']} true loop samples violate the certificate's {what} "
+                               f"(worst {exc[s, k]:.3g} x tolerance at x = {np.round(x[s], 6).tolist()})")
+    return {"ok": not reasons, "reason": "; ".join(reasons), "n_samples": int(n_samples), "worst": worst}
