@@ -10,8 +10,9 @@ import scipy.linalg as la
 
 from nnsos.analysis.local_two_step import LocalOptions, build_local_sdp
 from nnsos.analysis.sequential_sdp import FixedMultipliers, Previous, build_problem_a, build_problem_b
-from nnsos.check.binding import bind_certificate, sample_graph
-from nnsos.check.recheck import check_identity
+from nnsos.check.binding import bind_certificate
+from nnsos.check.graph import sample_graph
+from nnsos.check.identity import check_identity
 from nnsos.check.serialize import certificate_to_dict
 from nnsos.models.activations import Saturation
 from nnsos.models.loop import NeuralLoop

@@ -12,7 +12,8 @@ import pytest
 from problem_library import x_with_grams
 
 from nnsos.sos.certificate import check_certificate
-from nnsos.check.recheck import check_identity, recheck
+from nnsos.check.identity import check_identity
+from nnsos.check.recheck import recheck
 from nnsos.check.serialize import certificate_to_dict
 from nnsos.poly.basis import monomials
 from nnsos.poly.polynomial import Polynomial

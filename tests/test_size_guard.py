@@ -111,23 +111,34 @@ def test_small_examples_unaffected(example, method, tmp_path):
 
 # ------------------------------------------------------------------ the estimate
 _MEASURE = textwrap.dedent("""
-    import resource, sys, numpy as np
+    import os, sys, threading, numpy as np
     from nnsos.poly.affine import AffinePoly
     from nnsos.poly.basis import monomials
     from nnsos.poly.polynomial import Polynomial
     from nnsos.sos.program import SOSProgram
     import clarabel
+    page = os.sysconf("SC_PAGE_SIZE")
+    rss = lambda: int(open("/proc/self/statm").read().split()[1]) * page
+    peak, done = [0], threading.Event()
+    def sample():  # the resident size while the program is built and solved, every millisecond
+        while not done.is_set():
+            peak[0] = max(peak[0], rss())
+            done.wait(0.001)
     n, d = int(sys.argv[1]), int(sys.argv[2])
     basis = monomials(n, d)
     m = np.random.default_rng(0).standard_normal((basis.shape[0],) * 2)
     exps = (basis[:, None, :] + basis[None, :, :]).reshape(-1, n)
     p = Polynomial.from_terms(exps, (m @ m.T).reshape(-1))
-    base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    base = rss()
+    watcher = threading.Thread(target=sample)
+    watcher.start()
     prog = SOSProgram(n)
     prog.add_sos(AffinePoly.from_poly(p, 0), basis, "dense")
     est = prog.check_size()["memory_bytes"]
     status = prog.solve("clarabel").status.value
-    print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024 - base, est, status)
+    done.set()
+    watcher.join()
+    print(max(peak[0], rss()) - base, est, status)
 """)
 
 

@@ -25,7 +25,8 @@ import numpy as np
 
 from nnsos.analysis.claim import Claim
 from nnsos.analysis.result import AnalysisResult
-from nnsos.check.binding import bind_certificate, sample_graph
+from nnsos.check.binding import bind_certificate
+from nnsos.check.graph import sample_graph
 from nnsos.check.serialize import certificate_to_dict
 from nnsos.check.simulation import SimulationReport, check_trajectories, sample_global, sample_region
 from nnsos.models.semialgebraic import LoopSets
