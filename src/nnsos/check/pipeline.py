@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -48,13 +49,21 @@ def _in_dz(p: Polynomial, sets: LoopSets) -> Polynomial:
     return p if p.nvars == sets.nz else p.embed(sets.nz, list(range(p.nvars)))
 
 
+def _of_state(p: Polynomial, sets: LoopSets) -> Callable[[np.ndarray], np.ndarray]:
+    """``x -> p(zeta(x))`` for ``p`` in the coordinates of ``sets``: directly when ``p`` depends on the state
+    alone (the state is not shifted), else through the networks' forward passes."""
+    p = _in_dz(p, sets)
+    if p.nterms == 0 or not np.any(p.exps[:, sets.n:]):
+        return Polynomial(p.exps[:, : sets.n].copy(), p.coefs.copy(), check=False)
+    return lambda x: p(sets.lift(x))
+
+
 def simulate(claim: Claim, sim: Simulation) -> tuple[SimulationReport | None, str]:
     """Simulate the real loop from initial states of the claim's domain; the report, or ``None`` and why not."""
     sets = claim.sets
     if claim.lyapunov is None:
         return None, "the claim names no Lyapunov function"
-    v = _in_dz(claim.lyapunov, sets)
-    v_x = lambda x: v(sets.lift(x))  # noqa: E731 - V(zeta(x)) through the networks' forward passes
+    v_x = _of_state(claim.lyapunov, sets)
     if not claim.local:
         x0 = sample_global(sets.n, sim.samples, seed=sim.seed)
         return check_trajectories(sets.loop, v_x, x0, sim.steps), ""
@@ -62,8 +71,8 @@ def simulate(claim: Claim, sim: Simulation) -> tuple[SimulationReport | None, st
         return None, "a local claim without a region"
     if sim.box is None:
         return None, "no sampling box given for the simulation check (problem 'box')"
-    region, level = _in_dz(claim.region, sets), float(claim.region_level)
-    inside = lambda x: region(sets.lift(x)) <= level  # noqa: E731
+    region, level = _of_state(claim.region, sets), float(claim.region_level)
+    inside = lambda x: region(x) <= level  # noqa: E731
     lo, hi = (np.asarray(b, dtype=float) for b in sim.box)
     x0 = sample_region(inside, lo, hi, sim.samples, seed=sim.seed)
     if x0.shape[0] == 0:
