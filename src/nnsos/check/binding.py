@@ -40,6 +40,10 @@ the certificate. Two independent checks tie them to the loop rebuilt from scratc
     identity the methods build is Algorithm 1's ``containment`` (``Q^A`` inside ``Q^B``, eq:InvariantLocalAsymptoticStabilityQbSupersetConstraint):
     it makes the regions grow and is no part of the stability argument.
 
+(c) every such hypothesis identity still states the theorem's condition: its key terms (``V(x)``, ``-V(x+)``,
+    ``-||x||^2``; ``alpha - sigma_q(x+)`` and ``-m_Q q``; the box face; ``sigma_q q_i`` and ``-(gamma - V)``)
+    occur with the right signs and every other term is subtracted (:mod:`nnsos.check.theorems`).
+
 :func:`nnsos.check.graph.sample_graph` samples the true closed loop and checks that every sample lies in the
 certificate's own sets.
 """
@@ -51,6 +55,7 @@ from typing import Iterator, Sequence
 import numpy as np
 
 from nnsos.check.serialize import poly_from_dict
+from nnsos.check.theorems import TemplateData, template_problems
 from nnsos.errors import InputError
 from nnsos.models.loop import NeuralLoop
 from nnsos.models.semialgebraic import LoopSets, SuccessorSets, build_loop_sets, with_successor
@@ -207,7 +212,8 @@ class _Allowed:
                     prod = prod * self.ineqs[i]
                 self.index.setdefault(_key(prod), []).append(prod)
         self.products = {key: list(polys) for key, polys in self.index.items()}  # inequalities only: >= 0
-        for p in (q for q in (_fit(p, nvars) for p in eqs) if q is not None):
+        self.eqs = [q for q in (_fit(p, nvars) for p in eqs) if q is not None]
+        for p in self.eqs:
             self.index.setdefault(_key(p), []).append(p)
         self.region = None if region is None else [q for q in (_fit(p, nvars) for p in region) if q is not None]
         self.claimed = None if claimed is None else [q for q in (_fit(p, nvars) for p in claimed) if q is not None]
@@ -259,7 +265,7 @@ class _Allowed:
 def bind_certificate(cert: dict, loop: NeuralLoop, region: Sequence[Polynomial] | None = None,
                      claimed: Sequence[Polynomial] | None = None, max_factors: int = MAX_FACTORS,
                      label: str | None = None) -> dict:
-    """Prove that a certificate's identities use the data of ``loop`` (parts (a) and (b), module docstring).
+    """Prove that a certificate's identities use the data of ``loop`` and state its theorem (parts (a) to (c)).
 
     Parameters
     ----------
@@ -282,10 +288,12 @@ def bind_certificate(cert: dict, loop: NeuralLoop, region: Sequence[Polynomial] 
     -------
     dict
         ``ok``, ``reason``, ``loop_max_difference`` (part (a)), ``mul_nodes``, ``compose_nodes``,
-        ``compose_max_difference``, ``unchecked``, ``auxiliary`` (identities part (b) does not apply to).
+        ``compose_max_difference``, ``unchecked``, ``auxiliary`` (identities parts (b) and (c) do not apply
+        to), ``templates`` (the identities part (c) compared with their theorem's template).
     """
     out: dict = {"ok": False, "reason": "", "loop_max_difference": None, "mul_nodes": 0, "compose_nodes": 0,
-           "compose_max_difference": 0.0, "unchecked": int(region is None or claimed is None), "auxiliary": []}
+           "compose_max_difference": 0.0, "unchecked": int(region is None or claimed is None), "auxiliary": [],
+           "templates": []}
     if "loop" not in cert:
         return {**out, "reason": "certificate does not state its loop"}
     entry, nvars, problems = cert["loop"], int(cert["nvars"]), list[str]()
@@ -310,10 +318,12 @@ def bind_certificate(cert: dict, loop: NeuralLoop, region: Sequence[Polynomial] 
     for prefix in (prefixes or ()):
         if prefix != "in_box_" and not any(nm.startswith(prefix) for nm in names):  # in_box_: checked above
             problems.append(f"the theorem's identity {prefix!r} is missing")
+    hypotheses = []
     for con in cert["constraints"]:
         if prefixes is not None and not str(con.get("name")).startswith(prefixes):
             out["auxiliary"].append(str(con.get("name")))
             continue
+        hypotheses.append(con)
         for node, path in _walk(con["expr"], f"{con.get('name')}"):
             if node["op"] == "mul":
                 out["mul_nodes"] += 1
@@ -335,5 +345,9 @@ def bind_certificate(cert: dict, loop: NeuralLoop, region: Sequence[Polynomial] 
                 out["compose_max_difference"] = max([out["compose_max_difference"]] + [d for d, _ in diffs])
                 if not all(ok for _, ok in diffs):
                     problems.append(f"compose node {path}: substitution differs from the loop's successor map")
+    valid_box = None if sets is None else _base(sets).valid_box
+    out["templates"], wrong = template_problems(hypotheses, TemplateData(
+        nvars, allowed.n, list(cert["vars"]), allowed.region, allowed.claimed, allowed.eqs, valid_box, difference))
+    problems += wrong
     out["ok"], out["reason"] = not problems, "; ".join(problems[:4]) + (f" (+{len(problems) - 4} more)" if len(problems) > 4 else "")
     return out

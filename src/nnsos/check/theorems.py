@@ -32,7 +32,9 @@ is ``sum_k c_k T_k`` (proven SOS); its template, by name:
     stated ``q_i`` (every stated ``q_i`` needs its identity); ``gamma - V`` subtracted, for a claimed ``V``:
     as ``const`` terms summing to ``V - gamma`` (variant "fixed", or the linear ``gamma`` leaf with sign ``-``
     plus ``const`` ``V`` for the maximisation), or a subtracted ``mul`` by ``gamma - V`` (variant
-    "bisection", ``sigma_gamma (gamma - V)``, then no ``const`` term).
+    "bisection", ``sigma_gamma (gamma - V)``, then no ``const`` term). When no ``V`` is claimed (a live run
+    vouching for its own polynomials), ``gamma - V`` is any non-constant polynomial and ``sigma_gamma`` is
+    recognised by its Gram block's name.
 
 Every other term must be subtracted (sign ``< 0``; a ``mul`` by one of the loop's equalities may have either
 sign): a term added to the left-hand side with sign ``+`` weakens what the identity says. Identities of other
@@ -126,6 +128,11 @@ def _constant_of(p: Polynomial, data: TemplateData) -> float | None:
     return c if data.difference(p, Polynomial.constant(p.nvars, c))[1] else None
 
 
+def _equal_to(term: Term) -> Callable[[float, dict], bool]:
+    """Predicate: the same node with the same sign."""
+    return lambda c, nd: _is(c, term[0]) and _same(nd, term[1])
+
+
 def _gram_block(nd: dict) -> str:
     return str(nd.get("gram", {}).get("block", "")) if nd.get("op") == "gram" else ""
 
@@ -142,11 +149,19 @@ class _Reader:
     def fail(self, what: str) -> None:
         self.problems.append(f"identity {self.name!r} is not the theorem's condition: {what}")
 
-    def take(self, pred: Callable[[float, dict], bool]) -> list[Term]:
-        """The unused terms satisfying ``pred``, marked used."""
-        hits = [(i, t) for i, t in enumerate(self.terms) if i not in self.used and pred(*t)]
+    def take(self, pred: Callable[[float, dict], bool], limit: int | None = None) -> list[Term]:
+        """The unused terms satisfying ``pred`` (the first ``limit`` of them), marked used."""
+        hits = [(i, t) for i, t in enumerate(self.terms) if i not in self.used and pred(*t)][:limit]
         self.used.update(i for i, _ in hits)
         return [t for _, t in hits]
+
+    def successor_term(self, what: str) -> dict | None:
+        """The inner tree of the one ``compose`` term, which must have sign ``-1`` (``None`` and a problem if not)."""
+        comp = self.take(lambda c, nd: nd["op"] == "compose")
+        if len(comp) == 1 and _is(comp[0][0], -1.0):
+            return comp[0][1]["term"]
+        self.fail(f"expected one {what} term (compose with sign -1), found {[f'{c:+.3g}' for c, _ in comp] or 'none'}")
+        return None
 
     def consts(self) -> Polynomial:
         """Sum of the unused ``const`` terms (marked used)."""
@@ -165,16 +180,15 @@ class _Reader:
 
 def _decrease(r: _Reader) -> None:
     data = r.data
-    comp = r.take(lambda c, nd: nd["op"] == "compose")
-    if len(comp) != 1 or not _is(comp[0][0], -1.0):
-        r.fail(f"expected one -V(x+) term (compose with sign -1), found {[f'{c:+.3g}' for c, _ in comp] or 'none'}")
+    composed = r.successor_term("-V(x+)")
+    if composed is None:
         return
-    v_terms = linear_terms(comp[0][1]["term"])
+    v_terms = linear_terms(composed)
     if not any(_gram_block(nd) in LYAPUNOV_BLOCKS for _, nd in v_terms):
         r.fail("the composed term V(x+) has no Gram leaf of the Lyapunov block")
-    for c, nd in v_terms:
-        if not r.take(lambda c2, nd2, c=c, nd=nd: _is(c2, c) and _same(nd2, nd)):
-            r.fail(f"the term {nd['op']!r} of V(x+) does not occur as +V(x) (V(x) and V(x+) must be one V)")
+    for term in v_terms:
+        if not r.take(_equal_to(term), limit=1):
+            r.fail(f"the term {term[1]['op']!r} of V(x+) does not occur as +V(x) (V(x) and V(x+) must be one V)")
             return
     extra = r.take(lambda c, nd: _gram_block(nd) in LYAPUNOV_BLOCKS)
     if extra:
@@ -202,20 +216,17 @@ def _q_of(nd: dict, s_node: dict, data: TemplateData) -> float | None:
 
 
 def _invariance(r: _Reader) -> None:
-    comp = r.take(lambda c, nd: nd["op"] == "compose")
-    if len(comp) != 1 or not _is(comp[0][0], -1.0):
-        r.fail(f"expected one -sigma_q(x+) term (compose with sign -1), found {[f'{c:+.3g}' for c, _ in comp] or 'none'}")
+    s_node = r.successor_term("-sigma_q(x+)")
+    if s_node is None:
         return
-    s_node = comp[0][1]["term"]
-    alphas: list[float] = []
-    r.take(lambda c, nd: c < 0 and (a := _q_of(nd, s_node, r.data)) is not None and not alphas.append(a))
-    if not alphas:
+    m_q = r.take(lambda c, nd: c < 0 and _q_of(nd, s_node, r.data) is not None)
+    if not m_q:
         r.fail("no subtracted m_Q q term with q = alpha - sigma_q for the composed sigma_q")
         return
-    alpha = r.consts()
-    a = _constant_of(alpha, r.data)
-    if a is None or not alphas[0] > 0 or abs(a - alphas[0]) > TOL * max(1.0, abs(alphas[0])):
-        r.fail(f"the constant terms are not alpha = {alphas[0]:.6g} > 0 of q = alpha - sigma_q")
+    alpha = _q_of(m_q[0][1], s_node, r.data)
+    got = _constant_of(r.consts(), r.data)
+    if alpha is None or alpha <= 0 or got is None or abs(got - alpha) > TOL * max(1.0, abs(alpha)):
+        r.fail(f"the constant terms ({got}) are not alpha = {alpha} > 0 of q = alpha - sigma_q")
 
 
 def _in_box(r: _Reader) -> None:
@@ -249,7 +260,8 @@ def _sublevel(r: _Reader) -> None:
         i = int(index) if index.isdigit() else -1
         if not 0 <= i < len(data.region) or not data.difference(poly_from_dict(qs[0][1]["poly"]), data.region[i])[1]:
             r.fail(f"the +sigma_q q_i term does not multiply the stated q_{index}")
-    slack = r.take(lambda c, nd: c < 0 and nd["op"] == "mul" and _minus_v(poly_from_dict(nd["poly"]), data))
+    slack = r.take(lambda c, nd: c < 0 and nd["op"] == "mul" and _minus_v(poly_from_dict(nd["poly"]), data) and (
+        bool(data.claimed) or _gram_block(nd["term"]).startswith("sigma_gamma")))  # V unknown: by its multiplier
     r.take(lambda c, nd: c < 0 and nd["op"] == "linear" and nd.get("vars") == ["gamma"])
     consts = r.consts()
     if slack:
