@@ -167,9 +167,13 @@ def conclude(claim: Claim, sim: Simulation, solver: str, started: float | None =
     timing = dict(claim.timing)
     timing["check_s"] = timing.get("check_s", 0.0) + time.perf_counter() - t0
     timing["total_s"] = time.perf_counter() - started
+    stated = {"proves": claim.verdict, "certificates": [p.label for p in claim.proofs],
+              "lyapunov_block": list(claim.lyapunov_block) if claim.lyapunov_block else None,
+              "region_level": claim.region_level,
+              "conditions": [{"statement": text, "holds": bool(holds)} for text, holds in claim.conditions]}
     result = AnalysisResult(verdict, reason, claim.method, solver, claim.solver_status,
-                            _checks(claim, sim_report, bound), timing, claim.sizes, extra=dict(claim.extra),
-                            proofs=list(claim.proofs))
+                            _checks(claim, sim_report, bound), timing, claim.sizes,
+                            extra={"claim": stated, **claim.extra}, proofs=list(claim.proofs))
     if result.certified and claim.lyapunov is not None:
         result.certificate = certificates
         result.lyapunov, result.lyapunov_vars = claim.sets.unshift(_in_dz(claim.lyapunov, claim.sets))
