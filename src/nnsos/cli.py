@@ -57,6 +57,7 @@ def _set_max_memory(value: Optional[str]) -> None:
 
 
 def _run(problem, method: Optional[str], solver: str, out: Optional[Path], time_limit: Optional[float]) -> None:
+    from nnsos.analysis.claim import size_line
     from nnsos.problem import run_problem
     from nnsos.report.writer import write_outputs
 
@@ -72,11 +73,11 @@ def _run(problem, method: Optional[str], solver: str, out: Optional[Path], time_
     t0 = time.perf_counter()
     opts = {"time_limit": time_limit} if time_limit else None
     result = run_problem(problem, method, solver, opts, progress=lambda line: console.print(f"  [dim]{line}[/dim]"))
-    data = write_outputs(result, problem, out)
+    write_outputs(result, problem, out)
     colour = "green" if result.certified else "yellow"
     console.print(f"verdict [bold {colour}]{result.verdict}[/bold {colour}]: {result.reason}")
     chk = result.checks
-    console.print(f"  sdp {data['sdp']}  solver_status {result.solver_status}")
+    console.print(f"  sdp {size_line(result.sdp)}, solver_status {result.solver_status}")
     console.print(f"  residual_max {chk.get('residual_max')}  gram_min_eig {chk.get('gram_min_eig')}  "
                   f"sound {chk.get('sound')}  simulation_violations {chk.get('simulation_violations')}")
     console.print("  timing " + ", ".join(f"{k} {v:.3f}s" for k, v in result.timing.items()))

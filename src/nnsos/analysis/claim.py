@@ -18,6 +18,7 @@ is never a verdict by itself.
 from __future__ import annotations
 
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -127,9 +128,11 @@ class Claim:
 
 
 def size_line(sizes: dict) -> str:
-    """A program's size in one line: PSD block count and largest block, rows, variables (no per-block list)."""
-    blocks = list(sizes.get("psd_blocks") or [])
-    return (f"{len(blocks)} PSD blocks, largest {max(blocks, default=0)}, {sizes.get('n_eq')} rows, "
+    """A program's size in one line: PSD blocks as a histogram of their sizes (``12 x 5x5, 1 x 20x20``), rows,
+    variables (never the per-block list, which has thousands of entries on large networks)."""
+    blocks = Counter(int(b) for b in sizes.get("psd_blocks") or [])
+    hist = ", ".join(f"{count} x {side}x{side}" for side, count in sorted(blocks.items()))
+    return (f"{sum(blocks.values())} PSD blocks ({hist or 'none'}), {sizes.get('n_eq')} rows, "
             f"{sizes.get('n_vars')} variables")
 
 

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from nnsos.analysis.claim import size_line
 from nnsos.analysis.result import AnalysisResult
 from nnsos.poly.polynomial import Polynomial
 from nnsos.problem import Problem
@@ -71,8 +72,7 @@ def write_report(result: AnalysisResult, problem: Problem, data: dict, figs: lis
     lines = [f"# nnsos report: {problem.name}", "", problem.description, "",
              f"- **verdict:** `{result.verdict}`", f"- **reason:** {result.reason}",
              f"- method `{result.method}`, solver `{result.solver}` (status `{result.solver_status}`)",
-             f"- SDP: PSD blocks {result.sdp.get('psd_blocks')}, {result.sdp.get('n_eq')} equality rows, "
-             f"{result.sdp.get('n_vars')} variables",
+             f"- SDP: {size_line(result.sdp)}",
              f"- checks: residual max {chk.get('residual_max')}, remainder Gram min eigenvalue {chk.get('gram_min_eig')}, "
              f"sound {chk.get('sound')}, simulation violations {chk.get('simulation_violations')}",
              "- timing (s): " + ", ".join(f"{k} {v:.3f}" for k, v in result.timing.items()), ""]
