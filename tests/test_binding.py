@@ -159,9 +159,10 @@ def test_sequential_problem_b_fixed_multipliers():
     b = build_problem_b(sets, 1.0, fixed, Previous(sq, 1.0))
     sol_b = b.program.solve("clarabel")
     assert sol_b.ok and check_certificate(b.program, sol_b.x).sound
-    for sdp, sol in ((a, sol_a), (b, sol_b)):
+    sq_b = sol_b.value(b.sigma_q)  # B's region: its q = alpha - sigma_q^B multiplies the frozen multipliers
+    for sdp, sol, claimed in ((a, sol_a, sq), (b, sol_b, sq_b)):
         cert = json.loads(json.dumps(certificate_to_dict(sdp.program, sol.x, loop=sets)))
-        rep = bind_certificate(cert, loop, region=[], claimed=[sq], label="sequential")
+        rep = bind_certificate(cert, loop, region=[], claimed=[claimed], label="sequential")
         assert rep["ok"], rep["reason"]
     products = [n for c in cert["constraints"] for n in _nodes(c["expr"]) if n["op"] == "product"]
     assert products  # m_V q and m_Q q
@@ -170,7 +171,7 @@ def test_sequential_problem_b_fixed_multipliers():
     factor = next(n for n in _nodes(bad["constraints"][0]["expr"]) if n["op"] == "product")["factor"]
     mul = next(n for n in _nodes(factor) if n["op"] == "mul")
     mul["poly"]["coefficients"][0] *= -1.0
-    rep = bind_certificate(bad, loop, region=[], claimed=[sq], label="sequential")
+    rep = bind_certificate(bad, loop, region=[], claimed=[sq_b], label="sequential")
     assert not rep["ok"] and "fixed factor" in rep["reason"]
     # a frozen Gram matrix that is not PSD makes the identity unsound in nnsos check
     bad = copy.deepcopy(cert)

@@ -245,3 +245,26 @@ def test_bisection_sublevel_slack_dropped_rejected(tmp_path):
     bad = _forged(data, "sublevel", "sublevel0", lambda nd, s: nd["op"] == "mul" and s < 0
                   and str(nd["term"].get("gram", {}).get("block", "")).startswith("sigma_gamma"), _zero)
     _rejected_by_template(bad, "sublevel", "gamma - V")
+
+
+def _free_sign(node: dict, nvars: int) -> dict:
+    """An inequality's SOS multiplier ``mul(gram, g)`` with the Gram leaf replaced by a linear leaf of free sign
+    spelling out the same polynomial (the identity's value is unchanged, so it stays proven)."""
+    basis, q = read_gram(node["term"]["gram"], nvars, "sigma")
+    p = gram_poly(basis, q)
+    leaf = {"op": "linear", "exponents": p.exps.tolist(), "scale": [1.0] * p.nterms, "values": p.coefs.tolist(),
+            "nonneg": [False] * p.nterms, "vars": ["forged"]}
+    return {**node, "term": leaf}
+
+
+def _sos_times_inequality(nd: dict, sign: float) -> bool:
+    return nd["op"] == "mul" and sign < 0 and nd["term"].get("op") == "gram"
+
+
+@pytest.mark.parametrize("key,label", [("msd", "decrease"), ("sat_local", "local_sdp")])
+def test_multiplier_of_free_sign_rejected(results, key, label):
+    """sigma_i g_i with sigma_i of free sign is no longer non-negative on the set: the template rejects it though
+    every identity is still proven."""
+    bad = _forged(results[key], label, "decrease", _sos_times_inequality, _free_sign)
+    rep = _rejected_by_template(bad, label, "a multiplier of free sign")
+    assert rep["sound"], rep["reason"]

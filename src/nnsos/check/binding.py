@@ -54,6 +54,7 @@ from typing import Iterator, Sequence
 
 import numpy as np
 
+from nnsos.check.identity import tree_value
 from nnsos.check.serialize import poly_from_dict
 from nnsos.check.theorems import TemplateData, template_problems
 from nnsos.errors import InputError
@@ -222,6 +223,37 @@ class _Allowed:
         """``p`` is a product of 1 to ``max_factors`` of the loop's inequalities (so ``p >= 0`` on its set)."""
         return any(difference(p, c)[1] for c in self.products.get(_key(p), []))
 
+    def term_problem(self, node: dict) -> str:
+        """``""`` when a subtracted term of an identity is non-negative on the set the identity is about, by its
+        tree; else what it is. Allowed: a Gram leaf (the identity check proves it PSD), a decision scalar marked
+        non-negative, a non-negative constant, non-negative sums and scalings of allowed terms, ``m p`` for an
+        allowed term ``m`` and a polynomial ``p`` that :meth:`why_not` accepts (``p`` an equality: the term
+        vanishes on the set, any ``m``), a ``product`` whose fixed factor :meth:`factor_problem` accepts, and a
+        tree that spells out a polynomial :meth:`why_not` accepts (problem B's ``q = alpha - sigma_q``)."""
+        op = node.get("op")
+        if op == "gram":
+            return ""
+        if op == "linear":
+            return "" if node.get("nonneg") and all(node["nonneg"]) else "a multiplier of free sign"
+        if op == "mul":
+            p = poly_from_dict(node["poly"])
+            if any(difference(p, h)[1] for h in self.eqs):
+                return ""
+            why = self.why_not(p)
+            return f"a multiple of a polynomial that is {why}" if why else self.term_problem(node["term"])
+        if op == "product":
+            return self.factor_problem(node["factor"]) or self.term_problem(node["term"])
+        if op in ("const", "sum", "scale"):
+            spelled = tree_value(node, self.nvars)
+            if op == "const" or not self.why_not(spelled):
+                return "" if not self.why_not(spelled) else "a constant that is not a non-negative number"
+            if op == "scale" and float(node["factor"]) >= 0:
+                return self.term_problem(node["term"])
+            if op == "sum":
+                return next((why for why in map(self.term_problem, node["terms"]) if why), "")
+            return "a negative multiple"
+        return f"a {op!r} node"
+
     def factor_problem(self, factor: dict) -> str:
         """``""`` when a fixed factor (a ``product`` node's) is proven non-negative on the loop's set by its tree:
         sums, non-negative scalings and constants, Gram leaves (proven PSD by the identity check) and products
@@ -347,7 +379,8 @@ def bind_certificate(cert: dict, loop: NeuralLoop, region: Sequence[Polynomial] 
                     problems.append(f"compose node {path}: substitution differs from the loop's successor map")
     valid_box = None if sets is None else _base(sets).valid_box
     out["templates"], wrong = template_problems(hypotheses, TemplateData(
-        nvars, allowed.n, list(cert["vars"]), allowed.region, allowed.claimed, allowed.eqs, valid_box, difference))
+        nvars, allowed.n, list(cert["vars"]), allowed.region, allowed.claimed, allowed.eqs, valid_box, difference,
+        allowed.term_problem))
     problems += wrong
     out["ok"], out["reason"] = not problems, "; ".join(problems[:4]) + (f" (+{len(problems) - 4} more)" if len(problems) > 4 else "")
     return out

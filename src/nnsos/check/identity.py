@@ -104,6 +104,17 @@ def _triple(polys: Iterable[Polynomial]) -> tuple[Polynomial, Polynomial, Polyno
     return v, m, k
 
 
+def tree_value(node: dict, nvars: int, where: str = "certificate") -> Polynomial:
+    """The polynomial a serialized expression tree stands for, rebuilt with plain arithmetic.
+
+    Raises
+    ------
+    Unsound
+        A number in it makes it unusable (non-finite values, an asymmetric Gram matrix).
+    """
+    return _Evaluator(nvars, where).run(node)[0]
+
+
 class _Evaluator:
     """Rebuilds one identity as (value, magnitudes, counts) polynomials; records Gram leaves and signs."""
 

@@ -80,6 +80,9 @@ class TemplateData:
         The recorded ``valid_box`` ``(lo, hi)`` of the cuts, or ``None``.
     difference
         The rounding-bound comparison of :mod:`nnsos.check.binding`.
+    nonneg
+        ``""`` when a subtracted term is non-negative on the identity's set by its tree, else what it is
+        (:meth:`nnsos.check.binding._Allowed.term_problem`).
     """
 
     nvars: int
@@ -90,6 +93,7 @@ class TemplateData:
     equalities: Sequence[Polynomial]
     valid_box: tuple[np.ndarray, np.ndarray] | None
     difference: Difference
+    nonneg: Callable[[dict], str]
 
 
 def linear_terms(node: dict, sign: float = 1.0) -> list[Term]:
@@ -168,14 +172,18 @@ class _Reader:
         return _const_sum(self.take(lambda c, nd: nd["op"] == "const"), self.data.nvars)
 
     def rest_subtracted(self) -> None:
-        """Every term no template key took must be subtracted (or multiply an equality)."""
+        """Every term no template key took must be subtracted (or multiply an equality) and be non-negative on
+        the identity's set by its tree (so that it only strengthens what the identity proves)."""
         for i, (c, nd) in enumerate(self.terms):
-            if i in self.used or c < 0:
+            if i in self.used:
                 continue
             if nd["op"] == "mul" and any(self.data.difference(poly_from_dict(nd["poly"]), h)[1]
                                          for h in self.data.equalities):
                 continue
-            self.fail(f"a {nd['op']!r} term with sign {c:+.3g} (multiplier terms must be subtracted)")
+            if c >= 0:
+                self.fail(f"a {nd['op']!r} term with sign {c:+.3g} (multiplier terms must be subtracted)")
+            elif why := self.data.nonneg(nd):
+                self.fail(f"a subtracted {nd['op']!r} term that is not proven non-negative: {why}")
 
 
 def _decrease(r: _Reader) -> None:
@@ -223,6 +231,8 @@ def _invariance(r: _Reader) -> None:
     if not m_q:
         r.fail("no subtracted m_Q q term with q = alpha - sigma_q for the composed sigma_q")
         return
+    if why := r.data.nonneg(m_q[0][1]):
+        r.fail(f"the m_Q q term is not proven non-negative: {why}")
     alpha = _q_of(m_q[0][1], s_node, r.data)
     got = _constant_of(r.consts(), r.data)
     if alpha is None or alpha <= 0 or got is None or abs(got - alpha) > TOL * max(1.0, abs(alpha)):
@@ -262,6 +272,9 @@ def _sublevel(r: _Reader) -> None:
             r.fail(f"the +sigma_q q_i term does not multiply the stated q_{index}")
     slack = r.take(lambda c, nd: c < 0 and nd["op"] == "mul" and _minus_v(poly_from_dict(nd["poly"]), data) and (
         bool(data.claimed) or _gram_block(nd["term"]).startswith("sigma_gamma")))  # V unknown: by its multiplier
+    for _, nd in qs + slack:
+        if why := data.nonneg(nd):
+            r.fail(f"a multiplier term that is not proven non-negative: {why}")
     r.take(lambda c, nd: c < 0 and nd["op"] == "linear" and nd.get("vars") == ["gamma"])
     consts = r.consts()
     if slack:
