@@ -169,12 +169,6 @@ class SearchClock:
         """Identities were checked since the last mark."""
         self._charge("check_s")
 
-    def add(self, timing: dict) -> None:
-        """Seconds measured elsewhere (worker processes), ``{"build_s", "solve_s", "check_s"}``."""
-        for key, value in timing.items():
-            self.spent[key] += float(value)
-        self._start = time.perf_counter()
-
     def timing(self) -> dict:
         """``{"build_s", "solve_s", "check_s"}``."""
         return dict(self.spent)
