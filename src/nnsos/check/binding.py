@@ -54,7 +54,7 @@ from typing import Iterator, Sequence
 
 import numpy as np
 
-from nnsos.check.identity import tree_value
+from nnsos.check.identity import Unsound, tree_value
 from nnsos.check.serialize import poly_from_dict
 from nnsos.check.theorems import TemplateData, template_problems
 from nnsos.errors import InputError
@@ -244,7 +244,10 @@ class _Allowed:
         if op == "product":
             return self.factor_problem(node["factor"]) or self.term_problem(node["term"])
         if op in ("const", "sum", "scale"):
-            spelled = tree_value(node, self.nvars)
+            try:
+                spelled = tree_value(node, self.nvars)
+            except Unsound as exc:
+                return f"a term with unusable numbers ({exc})"
             if op == "const" or not self.why_not(spelled):
                 return "" if not self.why_not(spelled) else "a constant that is not a non-negative number"
             if op == "scale" and float(node["factor"]) >= 0:
