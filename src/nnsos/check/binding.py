@@ -54,6 +54,7 @@ from typing import Iterator, Sequence
 
 import numpy as np
 
+from nnsos.check.graph import sample_graph
 from nnsos.check.identity import Unsound, tree_value
 from nnsos.check.serialize import poly_from_dict
 from nnsos.check.theorems import TemplateData, template_problems
@@ -248,8 +249,10 @@ class _Allowed:
                 spelled = tree_value(node, self.nvars)
             except Unsound as exc:
                 return f"a term with unusable numbers ({exc})"
-            if op == "const" or not self.why_not(spelled):
-                return "" if not self.why_not(spelled) else "a constant that is not a non-negative number"
+            if not self.why_not(spelled):
+                return ""
+            if op == "const":
+                return "a constant that is not a non-negative number"
             if op == "scale" and float(node["factor"]) >= 0:
                 return self.term_problem(node["term"])
             if op == "sum":
@@ -299,7 +302,7 @@ class _Allowed:
 
 def bind_certificate(cert: dict, loop: NeuralLoop, region: Sequence[Polynomial] | None = None,
                      claimed: Sequence[Polynomial] | None = None, max_factors: int = MAX_FACTORS,
-                     label: str | None = None) -> dict:
+                     label: str | None = None, sets: LoopLike | None = None) -> dict:
     """Prove that a certificate's identities use the data of ``loop`` and state its theorem (parts (a) to (c)).
 
     Parameters
@@ -318,6 +321,8 @@ def bind_certificate(cert: dict, loop: NeuralLoop, region: Sequence[Polynomial] 
         Largest product of inequalities allowed as one multiplied polynomial.
     label
         The certificate's label, selecting its hypotheses in :data:`HYPOTHESES` (``None``: every identity is one).
+    sets
+        :func:`rebuild_sets` of ``loop`` and the certificate's ``loop`` entry, when the caller already built them.
 
     Returns
     -------
@@ -333,9 +338,12 @@ def bind_certificate(cert: dict, loop: NeuralLoop, region: Sequence[Polynomial] 
         return {**out, "reason": "certificate does not state its loop"}
     entry, nvars, problems = cert["loop"], int(cert["nvars"]), list[str]()
     names = {str(c.get("name")) for c in cert["constraints"]}
-    sets = None
-    if entry is not None:
-        sets = rebuild_sets(loop, entry)
+    if entry is None:
+        sets = None
+        if list(cert["vars"]) != list(loop.state_names):
+            problems.append(f"a certificate without loop data must be in the states {list(loop.state_names)}")
+    else:
+        sets = sets if sets is not None else rebuild_sets(loop, entry)
         problems, out["loop_max_difference"] = _compare_entry(entry, sets)
         if list(cert["vars"]) != list(sets.names)[:nvars]:
             problems.append(f"certificate variables {cert['vars']} are not the loop's {list(sets.names)}")
@@ -343,8 +351,6 @@ def bind_certificate(cert: dict, loop: NeuralLoop, region: Sequence[Polynomial] 
         missing = [] if box is None else [s for s in _base(sets).names[:_base(sets).n] if f"in_box_{s}" not in names]
         if missing:
             problems.append(f"cuts hold only on valid_box, but no identity proves the region inside it for {missing}")
-    elif list(cert["vars"]) != list(loop.state_names):
-        problems.append(f"a certificate without loop data must be in the states {list(loop.state_names)}")
     allowed = _Allowed(sets, nvars, region, claimed, max_factors)
     subs = None if sets is None else [_fit(p, nvars) for p in successor_subs(sets)[:nvars]]
     prefixes = HYPOTHESES.get(str(label)) if label is not None else None
@@ -387,3 +393,25 @@ def bind_certificate(cert: dict, loop: NeuralLoop, region: Sequence[Polynomial] 
     problems += wrong
     out["ok"], out["reason"] = not problems, "; ".join(problems[:4]) + (f" (+{len(problems) - 4} more)" if len(problems) > 4 else "")
     return out
+
+
+def bind_to_loop(cert: dict, loop: NeuralLoop, region: Sequence[Polynomial], claimed: Sequence[Polynomial],
+                 label: str, samples: int, seed: int, box: tuple[np.ndarray, np.ndarray] | None = None,
+                 sets: LoopLike | None = None) -> dict:
+    """Both checks of one certificate against ``loop``, as the run's pipeline and ``nnsos check`` make them.
+
+    Returns
+    -------
+    dict
+        ``binding`` (:func:`bind_certificate`) and ``graph`` (:func:`~nnsos.check.graph.sample_graph` with at
+        least 10,000 samples; ``None`` for a certificate that does not state its loop, which the binding rejects).
+    """
+    binding = bind_certificate(cert, loop, region=region, claimed=claimed, label=label, sets=sets)
+    graph = sample_graph(cert, loop, max(samples, 10_000), seed=seed, box=box) if "loop" in cert else None
+    return {"binding": binding, "graph": graph}
+
+
+def binding_failures(reports: dict[str, dict]) -> list[str]:
+    """``label: reason`` of every failed check in ``{label: bind_to_loop(...)}``."""
+    return [f"{label}: {part['reason']}" for label, rep in reports.items() for part in rep.values()
+            if part is not None and not part["ok"]]

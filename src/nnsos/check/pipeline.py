@@ -26,8 +26,7 @@ import numpy as np
 
 from nnsos.analysis.claim import Claim
 from nnsos.analysis.result import AnalysisResult
-from nnsos.check.binding import bind_certificate
-from nnsos.check.graph import sample_graph
+from nnsos.check.binding import binding_failures, bind_to_loop
 from nnsos.check.serialize import certificate_to_dict
 from nnsos.check.simulation import SimulationReport, check_trajectories, sample_global, sample_region
 from nnsos.models.semialgebraic import LoopSets
@@ -98,19 +97,10 @@ def _proofs_reason(claim: Claim) -> str:
 
 def _bind(claim: Claim, certificates: dict, sim: Simulation) -> tuple[dict, str]:
     """Bind every certificate to the loop rebuilt from scratch and sample the true graph into its sets."""
-    reports, reasons = {}, []
     claimed = [p for p in (claim.lyapunov, claim.region) if p is not None]
-    for proof in claim.proofs:
-        cert = certificates[proof.label]
-        binding = bind_certificate(cert, claim.sets.loop, region=claim.stated_region, claimed=claimed,
-                                   label=proof.label)
-        graph = sample_graph(cert, claim.sets.loop, max(sim.samples, 10_000), seed=sim.seed, box=sim.box)
-        reports[proof.label] = {"binding": binding, "graph": graph}
-        if not binding["ok"]:
-            reasons.append(f"{proof.label}: {binding['reason']}")
-        if not graph["ok"]:
-            reasons.append(f"{proof.label}: {graph['reason']}")
-    return reports, "; ".join(reasons)
+    reports = {proof.label: bind_to_loop(certificates[proof.label], claim.sets.loop, claim.stated_region, claimed,
+                                         proof.label, sim.samples, sim.seed, sim.box) for proof in claim.proofs}
+    return reports, "; ".join(binding_failures(reports))
 
 
 def _checks(claim: Claim, sim_report: SimulationReport | None, bound: dict | None) -> dict:

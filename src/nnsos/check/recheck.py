@@ -15,9 +15,8 @@ from typing import Callable
 
 import numpy as np
 
-from nnsos.check.binding import bind_certificate, rebuild_sets
+from nnsos.check.binding import binding_failures, bind_to_loop, rebuild_sets
 from nnsos.check.falsify import RebuiltProblem, Uncheckable, resimulate, state_function
-from nnsos.check.graph import sample_graph
 from nnsos.check.identity import Unsound, check_identity, gram_poly, read_floats, read_gram, read_poly
 from nnsos.errors import InputError
 from nnsos.models.semialgebraic import SuccessorSets
@@ -111,8 +110,8 @@ def _loop_binding(data: dict, certs: dict, loop, region: list[Polynomial], sampl
     out: dict = {}
     for label, cert in certs.items():
         claimed = []
-        if isinstance(cert.get("loop"), dict):
-            sets = rebuild_sets(loop, cert["loop"])
+        sets = rebuild_sets(loop, cert["loop"]) if isinstance(cert.get("loop"), dict) else None
+        if sets is not None:
             base = sets.base if isinstance(sets, SuccessorSets) else sets
             cvars, lifting = list(sets.names), base.lifting_table()
         else:
@@ -121,13 +120,11 @@ def _loop_binding(data: dict, certs: dict, loop, region: list[Polynomial], sampl
             if data.get(key) is not None:
                 p = _in_cert_vars(Polynomial.from_dict(data[key]), list(data[key]["vars"]), cvars, lifting)
                 claimed += [p] if p is not None else []
-        try:
-            binding = bind_certificate(cert, loop, region=region, claimed=claimed, label=str(label))
-            graph = sample_graph(cert, loop, max(samples, 10_000), seed=seed) if "loop" in cert else None
+        try:  # the sets are built once, here, and bound with the certificate
+            out[str(label)] = bind_to_loop(cert, loop, region, claimed, str(label), samples, seed, sets=sets)
         except (KeyError, TypeError, IndexError, AttributeError) as exc:
             raise InputError(f"result.json: certificate.{label}.loop: malformed entry ({type(exc).__name__}: "
                              f"{exc})") from None
-        out[str(label)] = {"binding": binding, "graph": graph}
     return out
 
 
@@ -203,8 +200,7 @@ def recheck(data: dict, samples: int = 20_000, seed: int = 20_251_212, starts: i
     if not out["binding"]["ok"]:
         reasons.append(out["binding"]["reason"])
     out["loop_binding"] = _loop_binding(data, certs, problem.loop, list(problem.region), samples, seed)
-    for label, rep in out["loop_binding"].items():
-        reasons += [f"{label}: {part['reason']}" for part in rep.values() if part is not None and not part["ok"]]
+    reasons += binding_failures(out["loop_binding"])
     try:
         v_fn = state_function(v, data["lyapunov"]["vars"], problem.loop)
         region_fn = None if region is None else state_function(region, data["region"]["vars"], problem.loop)
