@@ -260,8 +260,9 @@ def _explicit_loop(data: dict, name: str, states: list[str], plant: dict, ctrl_s
     if set(inputs) & set(states):
         raise InputError(f"inputs: names must differ from the states, got {inputs!r} and states {states!r}")
     if source == "type ren":
-        for key in sorted({"input_saturation", "saturation_form"} & set(plant)):
-            raise InputError(f"plant.{key}: applies only with a feedforward controller; a REN controller's "
+        extra = sorted({"input_saturation", "saturation_form"} & set(plant))
+        if extra:
+            raise InputError(f"plant.{extra[0]}: applies only with a feedforward controller; a REN controller's "
                              "output is the plant input (put a saturation into its activations)")
         return _ren_loop(name, states, inputs, plant, ctrl_spec)
     ctrl = _controller(ctrl_spec, source, len(states), base)
