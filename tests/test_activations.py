@@ -13,13 +13,15 @@ from nnsos.models.enclosures import (C_ARCTAN, C_TANH, ArctanApprox, ArctanEnclo
                                      SigmoidEnclosure, SoftplusEnclosure, TanhEnclosure)
 from nnsos.models.error_bounds import minimax_c
 from nnsos.models.networks import activation_spec, slope_range
+from nnsos.models.smooth import Arctan, Cos, Sigmoid, Sin, Softplus, Tanh
 from nnsos.poly.polynomial import Polynomial
 
 EXACT = [ReLU(), LeakyReLU(0.1), Saturation(-0.5, 2.0), SoftplusApprox(), TanhApprox(1.171), TanhApprox(0.3),
          SigmoidApprox(), ArctanApprox()]
 ENCLOSURES = [TanhEnclosure(), SigmoidEnclosure(), ArctanEnclosure(), SoftplusEnclosure(),
               TanhEnclosure(c_tanh=0.8, domain_bound=5.0), SoftplusEnclosure(c_sp=0.38, domain_bound=30.0)]
-ALL = [Identity()] + EXACT + ENCLOSURES
+SMOOTH = [Sin(), Cos(), Tanh(), Sigmoid(), Softplus(), Arctan()]  # true functions, exact at v0 (tests/test_smooth.py)
+ALL = [Identity()] + EXACT + ENCLOSURES + SMOOTH
 TOL = 1e-9
 SETTINGS = settings(max_examples=60, deadline=None)
 
@@ -148,13 +150,22 @@ def test_registry_round_trip_and_derivative(act):
 
 
 def test_registered_names():
-    for name in ("tanh", "softplus", "sigmoid", "arctan", "sigmoid_approx", "arctan_approx"):
+    for name in ("tanh", "softplus", "sigmoid", "arctan", "sigmoid_approx", "arctan_approx", "tanh_delta",
+                 "softplus_delta", "sigmoid_delta", "arctan_delta"):
         assert make_activation(name).name == name
-    assert make_activation({"name": "tanh", "c_tanh": 0.9}).c_tanh == 0.9
+    for name, cls in (("tanh", Tanh), ("sigmoid", Sigmoid), ("softplus", Softplus), ("arctan", Arctan),
+                      ("tanh_delta", TanhEnclosure), ("sigmoid_delta", SigmoidEnclosure),
+                      ("softplus_delta", SoftplusEnclosure), ("arctan_delta", ArctanEnclosure)):
+        assert type(make_activation(name)) is cls
+    assert make_activation({"name": "tanh_delta", "c_tanh": 0.9}).c_tanh == 0.9
+    with pytest.raises(InputError, match="invalid parameters"):
+        make_activation({"name": "tanh", "c_tanh": 0.9})  # the true tanh has no constant to tune
 
 
-@pytest.mark.parametrize("spec", [{"name": "sigmoid_approx", "c_tanh": -1.0}, {"name": "arctan", "c_arctan": 0.0},
-                                  {"name": "tanh", "domain_bound": 0.0}, {"name": "softplus", "domain_bound": np.inf}])
+@pytest.mark.parametrize("spec", [{"name": "sigmoid_approx", "c_tanh": -1.0},
+                                  {"name": "arctan_delta", "c_arctan": 0.0},
+                                  {"name": "tanh_delta", "domain_bound": 0.0},
+                                  {"name": "softplus_delta", "domain_bound": np.inf}])
 def test_invalid_parameters(spec):
     with pytest.raises(InputError, match=spec["name"]):
         make_activation(spec)

@@ -15,7 +15,9 @@ from nnsos.models.networks import FeedForward, ImplicitNetwork, Layer, SolveErro
 from nnsos.poly.polynomial import Polynomial
 
 SPECS = ["relu", {"name": "leaky_relu", "slope": 0.1}, "hardtanh", "softplus_approx", {"name": "tanh_approx",
-         "c_tanh": 1.171}, "tanh", "softplus", "sigmoid", "arctan", "identity", "sigmoid_approx", "arctan_approx"]
+         "c_tanh": 1.171}, "tanh", "softplus", "sigmoid", "arctan", "identity", "sigmoid_approx", "arctan_approx",
+         "sin", "cos", "tanh_delta", "softplus_delta"]
+TORCH_SPECS = [s for s in SPECS if not any(k in str(s) for k in ("arctan", "sigmoid_", "delta", "sin", "cos"))]
 MONOTONE_SPECS = ["relu", {"name": "leaky_relu", "slope": 0.1}, "hardtanh", "softplus_approx", "tanh", "softplus",
                   "sigmoid", "identity", {"name": "tanh_approx", "c_tanh": 0.9}]
 PENDULUM = Path("/work/shared/benchmarks/pendulum-yin2021")
@@ -99,8 +101,7 @@ def _torch_module(torch, spec):
 
 @SETTINGS
 @given(seed=st.integers(0, 2**31), n=st.integers(1, 4), widths=st.lists(st.integers(1, 6), min_size=1, max_size=3),
-       specs=st.lists(st.sampled_from([s for s in SPECS if "arctan" not in str(s) and "sigmoid_" not in str(s)]),
-                      min_size=3, max_size=3))
+       specs=st.lists(st.sampled_from(TORCH_SPECS), min_size=3, max_size=3))
 def test_forward_matches_torch(seed, n, widths, specs):
     torch = pytest.importorskip("torch")
     from nnsos.models.torch_import import from_torch

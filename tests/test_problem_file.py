@@ -64,7 +64,7 @@ def test_reductions_and_time_budget_are_read():
 @pytest.mark.parametrize("path,value,pattern", [
     (["plant", "dynamics"], ["x1"], r"plant\.dynamics: expected a list of 2"),
     (["plant", "dynamics", 0], "x1 + y", r"unknown variable\(s\) y"),
-    (["plant", "dynamics", 0], "sin(x1)", r"cannot parse|unknown variable"),
+    (["plant", "dynamics", 0], "log(x1)", r"unknown variable\(s\) log"),
     (["plant", "dynamics", 0], "__import__('os')", r"expected a polynomial expression"),
     (["analysis", "region", 0], "1/x1", r"cannot parse"),
 ])

@@ -12,18 +12,77 @@ import numpy as np
 import scipy.linalg as la
 from scipy.optimize import minimize
 
+from nnsos.analysis.iqc import check_quadratic_P, quadratic_lyapunov_P
 from nnsos.errors import InputError
-from nnsos.models.semialgebraic import LoopSets
+from nnsos.models.loop import NeuralLoop
+from nnsos.models.semialgebraic import LoopSets, build_loop_sets
 from nnsos.poly.polynomial import Polynomial
 
 
-def initial_sigma_q(sets: LoopSets, p: np.ndarray | None = None) -> tuple[Polynomial | None, str]:
-    """``x^T P x`` with ``P - A_lin^T P A_lin = I``, or the given ``P``; ``None`` with a reason if ``A_lin`` is not
-    Schur. A given ``P`` that is not symmetric with ``P - A_lin^T P A_lin`` positive definite (the Algorithm's
-    ENSURE clause) is an :class:`~nnsos.errors.InputError`."""
+KINK_TOL = 1e-6  # one-sided slopes differing by more than this mark a kink
+LOCAL_BOX = 1e-3  # the box of the loop "near 0": this fraction of the cuts' box (or of the unit box)
+
+
+def kinks_at_equilibrium(loop: NeuralLoop) -> list[str]:
+    """Names of the neurons whose activation has a kink at its equilibrium pre-activation (one-sided slopes differ:
+    ReLU networks without biases), where the linearisation is undefined."""
+    w0 = loop.neurons(np.zeros((1, loop.n)))[0]
+    v0 = loop.D @ w0 + loop.b
+    out = []
+    for i, act in enumerate(loop.activations):
+        h = 1e-7 * (1.0 + abs(float(v0[i])))
+        f = act.forward(np.array([v0[i] - h, v0[i], v0[i] + h]))
+        if abs((f[2] - f[1]) - (f[1] - f[0])) / h > KINK_TOL:
+            out.append(loop.neuron_names[i])
+    return out
+
+
+def _near_zero(sets: LoopSets) -> LoopSets:
+    """The loop sets with the cuts of a small box around 0, whose pinched sectors leave the smooth functions their
+    slopes at the equilibrium (the sets themselves for an implicit network, which has no interval bounds)."""
+    lo, hi = sets.valid_box if sets.valid_box is not None else (-np.ones(sets.n), np.ones(sets.n))
+    try:
+        return build_loop_sets(sets.loop, bounds_box=(LOCAL_BOX * lo, LOCAL_BOX * hi))
+    except InputError:
+        return sets
+
+
+def _quadratic(sets: LoopSets, p: np.ndarray) -> Polynomial:
+    zv = Polynomial.variables(sets.nz)
+    sq = Polynomial.zero(sets.nz)
+    for i in range(sets.n):
+        for j in range(sets.n):
+            sq = sq + zv[i] * zv[j] * float(p[i, j])
+    return sq
+
+
+def initial_sigma_q(sets: LoopSets, p: np.ndarray | None = None, solver: str = "clarabel"
+                    ) -> tuple[Polynomial | None, str]:
+    """``x^T P x`` with ``P - A_lin^T P A_lin = I``, or the given ``P``; ``None`` with a reason when there is none.
+
+    When the linearisation is undefined (kinks at the equilibrium), ``P`` is a common quadratic
+    Lyapunov function of the loop near 0 (:func:`~nnsos.analysis.iqc.quadratic_lyapunov_P` on the cuts of a small
+    box: every local activation pattern of the kinks, the smooth functions' slopes at 0), and a given ``P`` must
+    be one. A given ``P`` that is not symmetric with ``P - A_lin^T P A_lin`` positive definite (the Algorithm's
+    ENSURE clause), or in the kinked case not such a common Lyapunov function, is an
+    :class:`~nnsos.errors.InputError`."""
     a = sets.loop.linearization()
     rho = float(max(abs(np.linalg.eigvals(a)))) if a.size else 0.0
-    if rho >= 1.0 - 1e-9:
+    kinks = kinks_at_equilibrium(sets.loop)
+    if kinks:
+        why = f"{len(kinks)} neurons with kinks at the equilibrium (linearisation undefined)"
+        near = _near_zero(sets)
+        if p is None:
+            p, found = quadratic_lyapunov_P(near, solver)
+            if p is None:
+                return None, f"{why}; {found}: no initial solution"
+            return _quadratic(sets, p), f"{why}; {found}"
+        p = np.asarray(p, dtype=float)
+        if p.shape != a.shape or not np.allclose(p, p.T) or not check_quadratic_P(near, 0.5 * (p + p.T), solver):
+            raise InputError(f"initial_P: {why}, so it must be a symmetric {a.shape[0]}x{a.shape[0]} common quadratic "
+                             "Lyapunov function of the loop's quadratic constraints near 0; this one is not")
+        return _quadratic(sets, 0.5 * (p + p.T)), f"{why}; initial_P is a common quadratic Lyapunov function near 0"
+    if rho >= 1.0 - 1e-9:  # without kinks the loop near 0 is its linearisation: no quadratic V exists
         return None, f"the linearisation at the origin has spectral radius {rho:.10g} >= 1: no initial solution"
     if p is None:
         p = la.solve_discrete_lyapunov(a.T, np.eye(a.shape[0]))
@@ -34,13 +93,7 @@ def initial_sigma_q(sets: LoopSets, p: np.ndarray | None = None) -> tuple[Polyno
         if not margin > 0:
             raise InputError(f"initial_P must be a symmetric {a.shape[0]}x{a.shape[0]} matrix with P - A_lin^T P A_lin "
                              f"positive definite (smallest eigenvalue {margin:.3g})")
-    p = 0.5 * (p + p.T)
-    zv = Polynomial.variables(sets.nz)
-    sq = Polynomial.zero(sets.nz)
-    for i in range(sets.n):
-        for j in range(sets.n):
-            sq = sq + zv[i] * zv[j] * float(p[i, j])
-    return sq, f"A_lin spectral radius {rho:.4g}"
+    return _quadratic(sets, 0.5 * (p + p.T)), f"A_lin spectral radius {rho:.4g}"
 
 
 def inscribed_lyapunov_P(a_lin: np.ndarray, halfspaces: np.ndarray, margin: float = 1e-3) -> np.ndarray:

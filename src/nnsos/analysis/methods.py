@@ -14,6 +14,8 @@ reduced           LAS    the same with ``V`` of ``eq:ReducedLyapunovParam`` (in 
 local-sdp-only    --     the decrease SDP alone: a diagnostic, never a certificate (paper Example 1)
 sequential        LAS    Algorithm 1: ``Q = {sigma_q <= alpha}`` invariant with ``V`` decreasing on it, inside the
                          box of the cuts it uses (``eq:OptimProblemFormulationInvariantLocalAsymptoticStability``)
+iqc               LAS    baseline of Yin et al. 2021: ``{x^T P x <= 1}`` inside the cuts' box with ``V = x^T P x``
+                         decreasing wherever the loop's quadratic constraints hold (:mod:`nnsos.analysis.iqc`)
 ================  =====  =============================================================================================
 """
 from __future__ import annotations
@@ -24,6 +26,7 @@ from typing import Any, Callable
 
 from nnsos.analysis.claim import Claim, ProgressFn
 from nnsos.analysis.global_stability import search_global
+from nnsos.analysis.iqc import search_iqc
 from nnsos.analysis.local_two_step import search_local
 from nnsos.analysis.sequential import search_sequential
 from nnsos.models.semialgebraic import LoopSets
@@ -62,5 +65,6 @@ METHODS: dict[str, Method] = {
     "local-sdp-only": Method("local-sdp-only", None, True, False, partial(search_local, sdp_only=True)),
     "reduced": Method("reduced", "LAS", True, False, partial(search_local, reduced=True)),
     "sequential": Method("sequential", "LAS", False, True, search_sequential),
+    "iqc": Method("iqc", "LAS", False, True, search_iqc),
 }
 """Every method, by name (the order of ``--method``'s help)."""

@@ -178,6 +178,19 @@ class SequentialOptions(SimulationCheck):
     reductions: Reductions = _from_entry("analysis.reductions", REDUCTIONS_TEXT, default_factory=Reductions)
 
 
+class IQCOptions(SimulationCheck):
+    """Settings of the quadratic-constraint baseline ``iqc`` (Yin, Seiler, Arcak 2021; :mod:`nnsos.analysis.iqc`)."""
+
+    bounds_box: Box | None = Field(
+        None, description="box of states, symmetric about the equilibrium, over which the local sectors hold; the "
+                          "ellipse is proven inside it", json_schema_extra={"file": "box"})
+    logdet_steps: int = _count(4, "SDPs of the log-det majorisation (trace(W P), W = P_prev^-1) enlarging the "
+                                  "ellipse")
+    pairs: bool = Field(False, strict=True, description="also use the products of the linear homogeneous "
+                                                        "inequalities (e.g. y_i >= 0, y_j - v_j >= 0 of ReLUs)")
+    box: Box | None = _from_entry("analysis.box", BOX_TEXT, default=None)
+
+
 class ModelOptions(BaseModel):
     """How the loop sets ``K_phi``, ``K_L`` are built (:func:`~nnsos.models.semialgebraic.build_loop_sets`)."""
 
@@ -190,9 +203,9 @@ class ModelOptions(BaseModel):
 
 METHOD_OPTIONS: dict[str, type[SimulationCheck]] = {
     "global": GlobalOptions, "local": LocalOptions, "local-sdp-only": LocalOptions, "reduced": LocalOptions,
-    "sequential": SequentialOptions}
+    "sequential": SequentialOptions, "iqc": IQCOptions}
 SECTIONS = {"global": "global_", "local": "local", "local-sdp-only": "local", "reduced": "local",
-            "sequential": "sequential"}  # method -> Settings field
+            "sequential": "sequential", "iqc": "iqc"}  # method -> Settings field
 
 
 def options_model(method: str) -> type[SimulationCheck]:
@@ -224,13 +237,14 @@ class Settings(BaseModel):
     global_: GlobalOptions = Field(default_factory=GlobalOptions, alias="global", description="method global")
     local: LocalOptions = Field(default_factory=LocalOptions, description="methods local, local-sdp-only, reduced")
     sequential: SequentialOptions = Field(default_factory=SequentialOptions, description="method sequential")
+    iqc: IQCOptions = Field(default_factory=IQCOptions, description="method iqc")
     model: ModelOptions = Field(default_factory=ModelOptions, description="loop-set build")
     reductions: Reductions = Field(default_factory=Reductions, description=REDUCTIONS_TEXT)
 
     @model_validator(mode="after")
     def _entries_set_once(self) -> "Settings":
         """``q``, ``box`` and ``reductions`` come from the problem and :attr:`reductions`, never from a section."""
-        for section in ("global_", "local", "sequential"):
+        for section in ("global_", "local", "sequential", "iqc"):
             opts = getattr(self, section)
             for name in sorted(opts.model_fields_set):
                 entry = field_extra(type(opts).model_fields[name], "entry")
@@ -255,8 +269,8 @@ class Settings(BaseModel):
         for key, values in sections.items():
             name = "global_" if key == "global" else key
             if name not in data:
-                raise InputError(f"settings.{key}: unknown section; known: global, local, sequential, model, "
-                                 "reductions")
+                raise InputError(f"settings.{key}: unknown section; known: global, local, sequential, iqc, "
+                                 "model, reductions")
             cur = data[name]
             data[name] = {**{k: getattr(cur, k) for k in cur.model_fields_set}, **values}
         return validated(Settings, data, "settings")

@@ -177,7 +177,7 @@ def algorithm1(sets: LoopSets, opts: SequentialOptions, solver: str = "clarabel"
                progress: ProgressFn = lambda s: None) -> tuple[Step | None, Trace, str]:
     """Run Algorithm 1; returns the last certified step (or ``None``), the trace and a message."""
     trace = Trace()
-    sq, msg = initial_sigma_q(sets, opts.initial_P)
+    sq, msg = initial_sigma_q(sets, opts.initial_P, solver)
     if sq is None:
         return None, trace, msg
     with Evaluator[Attempt](opts.workers) as pool:

@@ -73,6 +73,7 @@ HYPOTHESES: dict[str, tuple[str, ...]] = {
     "local_sdp": ("decrease",),  # two-step, step 1: eq:LocalLyapunovDecreaseCond on Q
     "sublevel": ("sublevel",),  # two-step, step 2: eq:SublevelSetCond, one per q_i
     "sequential": ("decrease", "invariance", "in_box_"),  # Algorithm 1: decrease, eq:BarrierCond, Q in the cuts' box
+    "iqc": ("decrease", "in_box_"),  # quadratic constraints: decrease wherever they hold, {V <= 1} in the box
 }
 """Per certificate label, the name prefixes of the identities that are hypotheses of the method's theorem (the
 first ones must occur; ``in_box_`` ones when the loop has box cuts)."""

@@ -18,14 +18,14 @@ import numpy as np
 
 from nnsos.errors import InputError, NNSOSError
 from nnsos.io.documents import load_document
-from nnsos.io.expressions import parse_polynomial
+from nnsos.io.expressions import parse_plant, parse_polynomial
 from nnsos.analysis.options import (GlobalOptions, LocalOptions, SequentialOptions, Settings, field_extra,
                                     file_fields, validated)
 from nnsos.analysis.reductions import Reductions
 from nnsos.models.activations import make_activation
 from nnsos.models.builders import backward_euler_loop, feedforward_loop, ren_loop
 from nnsos.models.networks import FeedForward, Layer
-from nnsos.poly.polynomial import Polynomial
+from nnsos.models.plant import PlantExpressions
 from nnsos.problem import METHODS, Problem
 
 TOP_KEYS = {"name", "description", "states", "inputs", "plant", "controller", "analysis"}
@@ -247,11 +247,12 @@ def problem_from_dict(data: Any, base: Path = Path(".")) -> Problem:
     return _with_analysis(name, description, loop, _optional(data, "analysis", {}), loop.state_names)
 
 
-def _dynamics(plant: dict, states: list[str], inputs: list[str]) -> list[Polynomial]:
+def _dynamics(plant: dict, states: list[str], inputs: list[str]) -> PlantExpressions:
+    """``plant.dynamics``: polynomials, or expressions with functions and quotients in lifted form."""
     dyn = _require(plant, "dynamics", "plant")
     if not isinstance(dyn, list) or len(dyn) != len(states):
         raise InputError(f"plant.dynamics: expected a list of {len(states)} expressions (one per state), got {dyn!r:.80}")
-    return [parse_polynomial(e, states + inputs, f"plant.dynamics[{i}]") for i, e in enumerate(dyn)]
+    return parse_plant(dyn, states, inputs, "plant.dynamics")
 
 
 def _explicit_loop(data: dict, name: str, states: list[str], plant: dict, ctrl_spec: dict, source: str, base: Path):
@@ -277,7 +278,7 @@ def _explicit_loop(data: dict, name: str, states: list[str], plant: dict, ctrl_s
         raise InputError(f"plant.saturation_form: expected 'neuron' or 'relu_pair', got {form!r}")
     if sat is not None:
         sat = tuple(_matrix(sat, "plant.input_saturation", (2,)))
-    return feedforward_loop(f, ctrl, states, sat, form, name)
+    return feedforward_loop(f.polys, ctrl, states, sat, form, name, f.lifts, f.relations)
 
 
 def _backward_euler_loop(name: str, states: list[str], plant: dict, ctrl: FeedForward):
@@ -315,7 +316,7 @@ def _ren_loop(name: str, states: list[str], inputs: list[str], plant: dict, spec
         raise InputError(f"controller.matrices.D21: {net.D21.shape[0]} outputs, expected {len(inputs)} (inputs {inputs})")
     f = _dynamics(plant, states, inputs)
     full = {k: getattr(net, k) for k in allowed}
-    return ren_loop(f, full, list(acts), states, name)
+    return ren_loop(f.polys, full, list(acts), states, name, f.lifts, f.relations)
 
 
 def _with_analysis(name: str, description: str, loop, spec: Any, states: list[str]) -> Problem:

@@ -1,2 +1,2 @@
 """Models: activations, networks, plants and closed loops in neuron form."""
-from nnsos.models import enclosures  # noqa: F401  (registers the enclosures of tanh, softplus, sigmoid, arctan)
+from nnsos.models import enclosures, smooth  # noqa: F401  (register the true functions and the *_delta enclosures)

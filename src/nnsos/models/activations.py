@@ -21,7 +21,7 @@ from nnsos.errors import InputError
 from nnsos.poly.polynomial import Polynomial
 
 
-def _real(value: object, what: str) -> float:
+def real_parameter(value: object, what: str) -> float:
     """A finite real parameter, or an :class:`InputError` naming it."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)) or not np.isfinite(value):
         raise InputError(f"{what}: expected a finite number, got {value!r}")
@@ -44,7 +44,7 @@ class Activation:
     n_aux: ClassVar[int] = 0
     monotone: ClassVar[bool] = False
     """``forward`` is non-decreasing, so ``[forward(lo), forward(hi)]`` encloses the outputs over ``[lo, hi]``
-    (what :func:`nnsos.models.bounds.interval_bounds` needs)."""
+    (the default :meth:`output_range`)."""
 
     def forward(self, v: np.ndarray) -> np.ndarray:
         """Numeric activation, elementwise."""
@@ -66,6 +66,17 @@ class Activation:
     def cuts(self, v: Polynomial, y: Polynomial, lo: float, hi: float) -> list[Polynomial]:
         """Inequalities valid on the graph only where ``lo <= v <= hi`` (none by default)."""
         return []
+
+    def output_range(self, lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Elementwise enclosures ``[out_lo, out_hi]`` of the outputs over ``[lo, hi]`` (used by
+        :func:`nnsos.models.bounds.interval_bounds`); by default ``forward`` at the ends, for monotone activations.
+
+        Raises :class:`~nnsos.errors.InputError` for a non-monotone activation that does not override it.
+        """
+        if not self.monotone:
+            raise InputError(f"{self.name}: no output range over an interval: the activation is not monotone and "
+                             "defines no output_range")
+        return self.forward(lo), self.forward(hi)
 
     @property
     def is_identity(self) -> bool:
@@ -132,7 +143,7 @@ class LeakyReLU(Activation):
     monotone: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
-        if not 0.0 <= _real(self.slope, "leaky_relu.slope") < 1.0:
+        if not 0.0 <= real_parameter(self.slope, "leaky_relu.slope") < 1.0:
             raise InputError(f"leaky_relu.slope: expected a value in [0, 1), got {self.slope}")
 
     def forward(self, v):
@@ -163,7 +174,7 @@ class Saturation(Activation):
     monotone: ClassVar[bool] = True
 
     def __post_init__(self) -> None:
-        if not _real(self.lo, "saturation.lo") < _real(self.hi, "saturation.hi"):
+        if not real_parameter(self.lo, "saturation.lo") < real_parameter(self.hi, "saturation.hi"):
             raise InputError(f"saturation: expected lo < hi, got lo={self.lo}, hi={self.hi}")
 
     def forward(self, v):
@@ -192,7 +203,7 @@ class SoftplusApprox(Activation):
     name: ClassVar[str] = "softplus_approx"
 
     def __post_init__(self) -> None:
-        if not _real(self.c_sp, "softplus_approx.c_sp") > 0:
+        if not real_parameter(self.c_sp, "softplus_approx.c_sp") > 0:
             raise InputError(f"softplus_approx.c_sp: expected a positive value, got {self.c_sp}")
 
     def forward(self, v):
@@ -223,7 +234,7 @@ class TanhApprox(Activation):
     name: ClassVar[str] = "tanh_approx"
 
     def __post_init__(self) -> None:
-        if not _real(self.c_tanh, "tanh_approx.c_tanh") > 0:
+        if not real_parameter(self.c_tanh, "tanh_approx.c_tanh") > 0:
             raise InputError(f"tanh_approx.c_tanh: expected a positive value, got {self.c_tanh}")
 
     def forward(self, v):

@@ -49,7 +49,8 @@ def interval_bounds(loop: NeuralLoop, lo: np.ndarray, hi: np.ndarray, max_cells:
     Parameters
     ----------
     loop
-        The closed loop (explicit network, monotone activations).
+        The closed loop (explicit network; activations with an
+        :meth:`~nnsos.models.activations.Activation.output_range`: monotone ones, or ones that override it).
     lo, hi
         Corners of the state box, ``lo < hi`` elementwise.
     max_cells
@@ -62,9 +63,6 @@ def interval_bounds(loop: NeuralLoop, lo: np.ndarray, hi: np.ndarray, max_cells:
         raise InputError(f"bounds_box: expected two corners of length {loop.n} (the state), got {lo.size} and {hi.size}")
     if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(lo < hi)):
         raise InputError(f"bounds_box: expected finite corners with lo < hi, got lo={lo.tolist()}, hi={hi.tolist()}")
-    bad = sorted({a.name for a in loop.activations if not a.monotone})
-    if bad:
-        raise InputError(f"bounds_box: interval bounds need monotone activations; not supported: {', '.join(bad)}")
     k = max(1, int(np.floor(max_cells ** (1.0 / loop.n) + 1e-9)))
     edges = [np.linspace(a, b, k + 1) for a, b in zip(lo, hi)]
     cell_lo = np.stack(np.meshgrid(*[e[:-1] for e in edges], indexing="ij"), -1).reshape(-1, loop.n)
@@ -79,6 +77,8 @@ def interval_bounds(loop: NeuralLoop, lo: np.ndarray, hi: np.ndarray, max_cells:
         b = loop.b[i] + cell_hi @ c_pos[i] + cell_lo @ c_neg[i] + w_hi @ d_pos[i] + w_lo @ d_neg[i]
         v_lo[:, i] = a - pad * (1.0 + np.abs(a))
         v_hi[:, i] = b + pad * (1.0 + np.abs(b))
-        act = loop.activations[i]
-        w_lo[:, i], w_hi[:, i] = act.forward(v_lo[:, i]), act.forward(v_hi[:, i])
+        try:
+            w_lo[:, i], w_hi[:, i] = loop.activations[i].output_range(v_lo[:, i], v_hi[:, i])
+        except InputError as exc:
+            raise InputError(f"bounds_box: {exc}") from None
     return v_lo.min(axis=0), v_hi.max(axis=0)

@@ -10,15 +10,24 @@ layer ``layers[-1]``).
   plant folded into an implicit network with identity neurons for ``x+``, as the paper does for the
   mass-spring-damper;
 * :func:`ren_loop` -- a REN controller (``eq:RENdescription``) by state augmentation ``[x, x_phi]``.
+
+Plants with smooth nonlinearities (:class:`~nnsos.models.plant.PlantExpressions`, ``x+ = f(x, u, s)`` with
+lifts ``s_k = function_k(arg_k)``) enter :func:`feedforward_loop` and :func:`ren_loop` through ``lifts`` and
+``relations``: each lift becomes a neuron ``p<k>_<function>``, appended after the controller's, whose
+pre-activation is ``arg_k`` with ``u`` written through the controller's output (affine in the state and its
+neurons); :func:`plant_loop` is the shorthand for a :class:`PlantExpressions`.
 """
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import numpy as np
 
 from nnsos.errors import DimensionError, InputError, expect_shape
-from nnsos.models.activations import Activation, Identity, ReLU, Saturation
+from nnsos.models.activations import Activation, Identity, ReLU, Saturation, make_activation
 from nnsos.models.loop import NeuralLoop
 from nnsos.models.networks import FeedForward, Layer
+from nnsos.models.plant import PlantExpressions, PlantLift
 from nnsos.poly.polynomial import Polynomial
 
 
@@ -95,28 +104,70 @@ def _output_polys(nz: int, table: _NeuronTable, last: list[int], w_out: np.ndarr
     return us
 
 
+def _check_plant(plant: list[Polynomial], n: int, p: int, lifts: Sequence[PlantLift],
+                 relations: Sequence[Polynomial]) -> None:
+    """Every plant polynomial, lift argument and relation is in ``[x, u, s]``: ``n + p + len(lifts)`` variables."""
+    nv = n + p + len(lifts)
+    what = "[x, u, s]" if lifts else "[x, u]"
+    entries = ([(f"plant.dynamics[{i}]", f) for i, f in enumerate(plant)]
+               + [(f"plant lift {k + 1} ({lift.text})", lift.arg) for k, lift in enumerate(lifts)]
+               + [(f"plant relation {k + 1}", r) for k, r in enumerate(relations)])
+    for entry, f in entries:
+        if f.nvars != nv:
+            raise DimensionError(f"{entry}: expected a polynomial in {nv} variables {what}, got {f.nvars}")
+
+
+def _plant_neurons(lifts: Sequence[PlantLift], head: list[Polynomial], first: int, n_state: int
+                   ) -> tuple[list[tuple[np.ndarray, np.ndarray, float, Activation, str]], list[Polynomial]]:
+    """The lifts as neurons ``first, first + 1, ...`` of a loop whose state has ``n_state`` entries.
+
+    ``head`` holds ``[x, u]`` as polynomials in ``[state, w]`` (all neurons, lifts included); returns, per lift,
+    the pre-activation's state row, neuron row, bias, the activation and the name, and the substitution
+    ``[x, u, s]`` that brings the plant's polynomials into ``[state, w]``.
+    """
+    nz = head[0].nvars
+    zv = Polynomial.variables(nz)
+    subs = list(head) + zv[n_state + first: n_state + first + len(lifts)]
+    rows = []
+    for k, lift in enumerate(lifts):
+        pre = lift.arg.compose(subs)
+        lin = np.zeros(nz)
+        for e, c in zip(pre.exps, pre.coefs):
+            if e.sum():
+                lin[int(e.argmax())] = c
+        try:
+            act = make_activation(lift.activation_spec())
+        except InputError as exc:
+            raise InputError(f"plant lift {k + 1} ({lift.text}): {exc}") from None
+        rows.append((lin[:n_state], lin[n_state:], pre.coefficient([0] * nz), act, f"p{k + 1}_{lift.function}"))
+    return rows, subs
+
+
 def feedforward_loop(plant: list[Polynomial], controller: FeedForward, state_names: list[str] | None = None,
                      saturation: tuple[float, float] | None = None, saturation_form: str = "neuron",
-                     name: str = "loop") -> NeuralLoop:
+                     name: str = "loop", lifts: Sequence[PlantLift] = (), relations: Sequence[Polynomial] = ()
+                     ) -> NeuralLoop:
     """``x+ = f(x, sat(phi(x)))`` in neuron form.
 
     Parameters
     ----------
     plant
-        ``n`` polynomials in ``n + p`` variables ``[x, u]``.
+        ``n`` polynomials in ``n + p`` variables ``[x, u]`` (``[x, u, s]`` with ``lifts``).
     controller
         The feedforward network, input ``x`` (``n``), output ``u`` (``p``).
     saturation
         ``(lo, hi)`` input saturation, or ``None``.
     saturation_form
         ``"neuron"`` (one saturation neuron per input) or ``"relu_pair"`` (two ReLU neurons per input).
+    lifts, relations
+        The plant's lifting variables ``s`` (:class:`~nnsos.models.plant.PlantLift`), each one neuron after the
+        controller's and saturation's, and equalities in ``[x, u, s]`` that hold exactly (stored, in ``[x, w]``,
+        as the loop's ``relations``).
     """
     n = len(plant)
     p = controller.n_outputs
     validate_controller(controller, n)
-    for i, f in enumerate(plant):
-        if f.nvars != n + p:
-            raise DimensionError(f"plant.dynamics[{i}]: expected a polynomial in {n + p} variables [x, u], got {f.nvars}")
+    _check_plant(plant, n, p, lifts, relations)
     table = _NeuronTable(n)
     last, w_out, b_out = _controller_neurons(table, controller, np.eye(n), None)
     if saturation is not None:
@@ -135,8 +186,8 @@ def feedforward_loop(plant: list[Polynomial], controller: FeedForward, state_nam
                 sat_out.append([a, bb])
             else:
                 raise InputError(f"saturation_form: expected 'neuron' or 'relu_pair', got {saturation_form!r}")
-    c_mat, d_mat, bias = table.matrices()
-    nz = n + len(table.acts)
+    first = len(table.acts)
+    nz = n + first + len(lifts)
     zv = Polynomial.variables(nz)
     if saturation is None:
         us = _output_polys(nz, table, last, w_out, b_out, np.eye(n), n)
@@ -144,8 +195,19 @@ def feedforward_loop(plant: list[Polynomial], controller: FeedForward, state_nam
         us = [zv[n + idx[0]] for idx in sat_out]
     else:
         us = [zv[n + a] - zv[n + bb] + float(saturation[0]) for a, bb in sat_out]
-    F = [f.compose(list(zv[:n]) + us) for f in plant]
-    return NeuralLoop(c_mat, d_mat, bias, table.acts, F, state_names or [], table.names, name=name)
+    rows, subs = _plant_neurons(lifts, list(zv[:n]) + us, first, n)
+    for row_c, row_d, const, act, label in rows:
+        table.add(row_c, {j: float(v) for j, v in enumerate(row_d) if v}, const, act, label)
+    c_mat, d_mat, bias = table.matrices()
+    return NeuralLoop(c_mat, d_mat, bias, table.acts, [f.compose(subs) for f in plant], state_names or [],
+                      table.names, name=name, relations=[r.compose(subs) for r in relations])
+
+
+def plant_loop(plant: PlantExpressions, controller: FeedForward, saturation: tuple[float, float] | None = None,
+               saturation_form: str = "neuron", name: str = "loop") -> NeuralLoop:
+    """:func:`feedforward_loop` for plant dynamics in lifted form (:func:`nnsos.io.expressions.parse_plant`)."""
+    return feedforward_loop(plant.polys, controller, plant.states or None, saturation, saturation_form, name,
+                            plant.lifts, plant.relations)
 
 
 def backward_euler_loop(a: np.ndarray, b: np.ndarray, ts: float, controller: FeedForward,
@@ -193,10 +255,13 @@ def backward_euler_loop(a: np.ndarray, b: np.ndarray, ts: float, controller: Fee
 
 
 def ren_loop(plant: list[Polynomial], mats: dict[str, np.ndarray], activations: list[Activation],
-             state_names: list[str] | None = None, name: str = "loop") -> NeuralLoop:
+             state_names: list[str] | None = None, name: str = "loop", lifts: Sequence[PlantLift] = (),
+             relations: Sequence[Polynomial] = ()) -> NeuralLoop:
     """Plant ``x+ = f(x, u)`` with a REN controller (``eq:RENdescription``), augmented state ``[x, x_phi]``.
 
-    ``mats`` holds ``A, B1, B2, C1, D11, D12, C2, D21, D22`` and optionally ``b_x, b_v, b_u``.
+    ``mats`` holds ``A, B1, B2, C1, D11, D12, C2, D21, D22`` and optionally ``b_x, b_v, b_u``. ``lifts`` and
+    ``relations`` as in :func:`feedforward_loop` (the lift neurons come after the REN's); they need an explicit
+    REN (``D11`` strictly lower triangular), whose forward pass the lift neurons then extend.
     """
     n = len(plant)
     a = np.atleast_2d(np.asarray(mats["A"], dtype=float))
@@ -204,13 +269,17 @@ def ren_loop(plant: list[Polynomial], mats: dict[str, np.ndarray], activations: 
     get = lambda k, shape: np.asarray(mats.get(k, np.zeros(shape)), dtype=float).reshape(shape)  # noqa: E731
     b1, b2 = get("B1", (nphi, nw)), get("B2", (nphi, n))
     c1, d11, d12 = get("C1", (nw, nphi)), get("D11", (nw, nw)), get("D12", (nw, n))
-    p = plant[0].nvars - n
+    p = plant[0].nvars - n - len(lifts)
+    _check_plant(plant, n, p, lifts, relations)
+    if lifts and np.any(np.triu(d11)):
+        raise InputError("plant.dynamics: functions of the plant (lifted as neurons) need an explicit REN "
+                         "controller (controller.matrices.D11 strictly lower triangular)")
     c2, d21, d22 = get("C2", (p, nphi)), get("D21", (p, nw)), get("D22", (p, n))
     bx, bv, bu = get("b_x", (nphi,)), get("b_v", (nw,)), get("b_u", (p,))
     ntot = n + nphi
-    nz = ntot + nw
+    nz = ntot + nw + len(lifts)
     zv = Polynomial.variables(nz)
-    x, xphi, w = zv[:n], zv[n:ntot], zv[ntot:]
+    x, xphi, w = zv[:n], zv[n:ntot], zv[ntot:ntot + nw]
 
     def affine(row_x: np.ndarray, row_phi: np.ndarray, row_w: np.ndarray, const: float) -> Polynomial:
         out = Polynomial.constant(nz, const)
@@ -221,7 +290,16 @@ def ren_loop(plant: list[Polynomial], mats: dict[str, np.ndarray], activations: 
         return out
 
     u = [affine(d22[j], c2[j], d21[j], bu[j]) for j in range(p)]
-    F = [f.compose(list(x) + u) for f in plant]
+    rows, subs = _plant_neurons(lifts, list(x) + u, nw, ntot)
+    F = [f.compose(subs) for f in plant]
     F += [affine(b2[i], a[i], b1[i], bx[i]) for i in range(nphi)]
     names = (state_names or [f"x{i + 1}" for i in range(n)]) + [f"xphi{i + 1}" for i in range(nphi)]
-    return NeuralLoop(np.hstack([d12, c1]), d11, bv, list(activations), F, names, name=name)
+    c_mat = np.vstack([np.hstack([d12, c1])] + [r[0] for r in rows])
+    d_mat = np.zeros((nw + len(rows),) * 2)
+    d_mat[:nw, :nw] = d11
+    for k, r in enumerate(rows):
+        d_mat[nw + k] = r[1]
+    neuron_names = [f"w{i + 1}" for i in range(nw)] + [r[4] for r in rows]
+    return NeuralLoop(c_mat, d_mat, np.concatenate([bv, [r[2] for r in rows]]),
+                      list(activations) + [r[3] for r in rows], F, names, neuron_names, name=name,
+                      relations=[r.compose(subs) for r in relations])

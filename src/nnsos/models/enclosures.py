@@ -6,14 +6,17 @@ paper):
 * **Mimics** (exact semialgebraic graphs, like ``eq:tanhSAapprox``): ``sigmoid_approx`` is
   ``(1 + lambda_tanh(v / 2)) / 2`` and ``arctan_approx`` is ``(pi/2) lambda_tanh(v)``, where
   ``lambda_tanh(u) = c u / sqrt(1 + (c u)^2)``. Both are the family ``alpha + beta lambda_tanh(gamma v)``.
-* **Enclosures of the true functions** tanh, softplus, logistic and arctan (the paper's remark after
-  ``eq:tanhSAapprox``): ``y = approx(v) + delta`` with one lifting variable ``delta`` per neuron,
-  ``delta^2 <= Delta``, and the approximation's exact graph written in ``y' = y - delta``. For tanh this is
-  ``v (y - delta) >= 0, delta^2 <= Delta, (y - delta)^2 (1 + (c v)^2) = (c v)^2``.
+* **Constant-Delta enclosures of the true functions** ``tanh_delta``, ``softplus_delta``, ``sigmoid_delta`` and
+  ``arctan_delta`` (the paper's remark after ``eq:tanhSAapprox``): ``y = approx(v) + delta`` with one lifting
+  variable ``delta`` per neuron, ``delta^2 <= Delta``, and the approximation's exact graph written in
+  ``y' = y - delta``. For tanh this is ``v (y - delta) >= 0, delta^2 <= Delta, (y - delta)^2 (1 + (c v)^2) =
+  (c v)^2``. They **cannot prove asymptotic stability**: the enclosure does not vanish at the equilibrium (at
+  ``v = v0`` it admits every output within ``sqrt(Delta)`` of ``f(v0)``). The default enclosures of the true
+  functions, named ``tanh``, ``softplus``, ``sigmoid`` and ``arctan``, are exact at the equilibrium; they live in
+  :mod:`nnsos.models.smooth`, which this module imports so that importing it registers both kinds.
 
 ``Delta`` is made provably valid by :func:`~nnsos.models.error_bounds.sup_error_bound` (see
-:mod:`nnsos.models.error_bounds`, which also holds :func:`~nnsos.models.error_bounds.minimax_c`; both are
-re-exported here). It needs, for each pair ``f, approx`` below, that ``f'`` and ``approx'`` are monotone on
+:mod:`nnsos.models.error_bounds`, which also holds :func:`~nnsos.models.error_bounds.minimax_c`). It needs, for each pair ``f, approx`` below, that ``f'`` and ``approx'`` are monotone on
 each side of 0 and a bound on ``|f - approx|`` beyond a point (the ``tail`` methods); the class docstrings
 say why these hold.
 
@@ -32,16 +35,12 @@ from scipy.special import expit
 from nnsos.errors import InputError
 from nnsos.models.activations import Activation, ActivationGraph, SoftplusApprox, register_activation
 from nnsos.models.error_bounds import cached_sup_error
+from nnsos.models.smooth import sech2
 from nnsos.poly.polynomial import Polynomial
 
 C_TANH = 1.171  # minimax value for tanh (1.17086...); the paper's figure fig:ApproximateActivationFunctions
 C_SP = float(np.log(2.0) ** 2)  # the paper's choice: exact at v = 0 (the minimax value is 0.38096...)
 C_ARCTAN = 0.5051  # minimax value for arctan (0.50508...), reproduced by minimax_c(ArctanEnclosure)
-
-
-def _sech2(u: np.ndarray) -> np.ndarray:
-    t = np.exp(-2 * np.abs(u))
-    return 4 * t / (1 + t) ** 2
 
 
 class _SigmoidalApprox(Activation):
@@ -132,7 +131,10 @@ class ArctanApprox(_SigmoidalApprox):
 
 
 class Enclosure(Activation):
-    """Enclosure ``y = approx(v) + delta``, ``delta^2 <= Delta`` of a true activation (module docstring)."""
+    """Enclosure ``y = approx(v) + delta``, ``delta^2 <= Delta`` of a true activation (module docstring).
+
+    It cannot prove asymptotic stability: the enclosure does not vanish at the equilibrium.
+    """
 
     n_aux: ClassVar[int] = 1
     domain_bound: float | None
@@ -248,7 +250,7 @@ class _TanhCore:
         return np.tanh(u)
 
     def _g_prime(self, u):
-        return _sech2(u)
+        return sech2(u)
 
     def _g_gap(self, u):
         t = np.exp(-2 * u)
@@ -258,11 +260,15 @@ class _TanhCore:
 @register_activation
 @dataclass
 class TanhEnclosure(_TanhCore, _SigmoidalEnclosure):
-    """True ``tanh`` enclosed around eq:tanhSAapprox: ``y = lambda_tanh(v) + delta``, ``delta^2 <= Delta``."""
+    """True ``tanh`` enclosed around eq:tanhSAapprox: ``y = lambda_tanh(v) + delta``, ``delta^2 <= Delta``.
+
+    It cannot prove asymptotic stability (the enclosure does not vanish at the equilibrium); the default ``tanh``
+    is :class:`nnsos.models.smooth.Tanh`.
+    """
 
     c_tanh: float = C_TANH
     domain_bound: float | None = None
-    name: ClassVar[str] = "tanh"
+    name: ClassVar[str] = "tanh_delta"
 
     @property
     def c(self) -> float:
@@ -275,11 +281,15 @@ class TanhEnclosure(_TanhCore, _SigmoidalEnclosure):
 @register_activation
 @dataclass
 class SigmoidEnclosure(_TanhCore, _SigmoidalEnclosure):
-    """True logistic ``1 / (1 + e^-v) = (1 + tanh(v / 2)) / 2`` enclosed around :class:`SigmoidApprox`."""
+    """True logistic ``1 / (1 + e^-v) = (1 + tanh(v / 2)) / 2`` enclosed around :class:`SigmoidApprox`.
+
+    It cannot prove asymptotic stability (the enclosure does not vanish at the equilibrium); the default
+    ``sigmoid`` is :class:`nnsos.models.smooth.Sigmoid`.
+    """
 
     c_tanh: float = C_TANH
     domain_bound: float | None = None
-    name: ClassVar[str] = "sigmoid"
+    name: ClassVar[str] = "sigmoid_delta"
     alpha: ClassVar[float] = 0.5
     beta: ClassVar[float] = 0.5
     gamma: ClassVar[float] = 0.5
@@ -298,11 +308,15 @@ class SigmoidEnclosure(_TanhCore, _SigmoidalEnclosure):
 @register_activation
 @dataclass
 class ArctanEnclosure(_SigmoidalEnclosure):
-    """True ``arctan`` enclosed around :class:`ArctanApprox`: ``g = (2 / pi) arctan``."""
+    """True ``arctan`` enclosed around :class:`ArctanApprox`: ``g = (2 / pi) arctan``.
+
+    It cannot prove asymptotic stability (the enclosure does not vanish at the equilibrium); the default
+    ``arctan`` is :class:`nnsos.models.smooth.Arctan`.
+    """
 
     c_arctan: float = C_ARCTAN
     domain_bound: float | None = None
-    name: ClassVar[str] = "arctan"
+    name: ClassVar[str] = "arctan_delta"
     beta: ClassVar[float] = float(np.pi / 2)
 
     @property
@@ -332,11 +346,14 @@ class SoftplusEnclosure(Enclosure):
     both increase on all of R. Tail: for ``v >= X`` both ``softplus - v = ln(1 + e^-v)`` and
     ``lambda_sp - v = c_sp / (sqrt(c_sp + v^2/4) + v/2)`` decrease to 0; for ``v <= -X`` both functions lie in
     ``(0, value at -X]``, and the two values at ``-X`` equal those at ``X``.
+
+    It cannot prove asymptotic stability (the enclosure does not vanish at the equilibrium); the default
+    ``softplus`` is :class:`nnsos.models.smooth.Softplus`.
     """
 
     c_sp: float = C_SP
     domain_bound: float | None = None
-    name: ClassVar[str] = "softplus"
+    name: ClassVar[str] = "softplus_delta"
 
     def __post_init__(self) -> None:
         self._approx = SoftplusApprox(self.c_sp)

@@ -1,7 +1,8 @@
 """Rigorous bounds on the error of a semialgebraic approximation: :func:`sup_error_bound` and :func:`minimax_c`.
 
-These are the machinery behind the ``Delta`` of the enclosures in :mod:`nnsos.models.enclosures` (which
-re-exports both functions): an enclosure ``y = approx(v) + delta`` of a true activation ``f`` is sound when
+These are the machinery behind the ``Delta`` of the constant-Delta enclosures ``tanh_delta``, ... in
+:mod:`nnsos.models.enclosures` (which cannot prove asymptotic stability, as they do not vanish at the
+equilibrium): an enclosure ``y = approx(v) + delta`` of a true activation ``f`` is sound when
 ``delta^2 <= Delta`` holds for ``delta = f - approx`` on the whole domain, and :func:`sup_error_bound` gives
 ``sqrt(Delta)``. :func:`minimax_c` tunes an enclosure's constant ``c`` to make that bound as small as possible
 (it reproduces ``C_ARCTAN`` and the minimax value of ``C_TANH``).
@@ -107,7 +108,8 @@ def minimax_c(cls: type[Enclosure], bracket: tuple[float, float] = (0.05, 5.0), 
     params
         Other constructor arguments (e.g. ``domain_bound``).
     """
-    field_name = {"tanh": "c_tanh", "sigmoid": "c_tanh", "arctan": "c_arctan", "softplus": "c_sp"}[cls.name]
+    field_name = {"tanh_delta": "c_tanh", "sigmoid_delta": "c_tanh", "arctan_delta": "c_arctan",
+                  "softplus_delta": "c_sp"}[cls.name]
     res = minimize_scalar(lambda c: cls(**{field_name: c}, **params).sup_error, bounds=bracket,
                           method="bounded", options={"xatol": 1e-5})
     return float(res.x)

@@ -37,6 +37,9 @@ class NeuralLoop:
         ``n`` polynomials in ``n + n_w`` variables ``[x, w]``.
     state_names, neuron_names
         Names for reports and certificates.
+    relations
+        Polynomials in ``[x, w]`` that vanish on the true loop (e.g. ``sin^2 + cos^2 - 1`` of two plant
+        neurons); :func:`~nnsos.models.semialgebraic.build_loop_sets` adds them to the equalities ``h``.
     """
 
     C: np.ndarray
@@ -47,6 +50,7 @@ class NeuralLoop:
     state_names: list[str] = field(default_factory=list)
     neuron_names: list[str] = field(default_factory=list)
     name: str = "loop"
+    relations: list[Polynomial] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         self.C = np.atleast_2d(np.asarray(self.C, dtype=float))
@@ -61,6 +65,10 @@ class NeuralLoop:
         for i, f in enumerate(self.F):
             if f.nvars != n + n_w:
                 raise DimensionError(f"loop.F[{i}]: expected a polynomial in {n + n_w} variables [x, w], got {f.nvars}")
+        for i, r in enumerate(self.relations):
+            if r.nvars != n + n_w:
+                raise DimensionError(f"loop.relations[{i}]: expected a polynomial in {n + n_w} variables [x, w], "
+                                     f"got {r.nvars}")
         for arr, what in ((self.C, "C"), (self.D, "D"), (self.b, "b")):
             if not np.all(np.isfinite(arr)):
                 raise InputError(f"loop.{what}: contains NaN or infinite entries")

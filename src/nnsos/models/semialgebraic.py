@@ -7,7 +7,8 @@ From a :class:`~nnsos.models.loop.NeuralLoop` this module builds :class:`LoopSet
 * variables ``dz = [x, dlambda]``: the state and the lifting variables (non-identity neuron outputs and
   activation auxiliaries) **shifted by their equilibrium values**;
 * identity neurons are eliminated: their outputs are affine in the other variables and are substituted;
-* ``g(dz) >= 0`` (graph inequalities plus the activations' valid redundant bounds), ``h(dz) = 0``;
+* ``g(dz) >= 0`` (graph inequalities plus the activations' valid redundant bounds), ``h(dz) = 0`` (graph
+  equalities, then the loop's ``relations``, tags ``relation<k>``);
 * ``xplus(dz)``: the successor state as polynomials (``x+ - f(x, u) = 0`` is eliminated by substitution);
 * ``I0``: the inequalities that vanish at the equilibrium (used by the reduced parameterisation).
 """
@@ -211,6 +212,8 @@ def build_loop_sets(loop: NeuralLoop, redundant: bool = True, normalize: bool = 
             g_tags += [f"{label}:{act.name}:cut{j}" for j in range(len(cuts))]
     subs = list(x_polys) + [w_poly[i] for i in range(n_w)]
     xplus = [_exact_zero_constant(f.compose(subs), f"x+[{j}]", True) for j, f in enumerate(loop.F)]
+    h += [r.compose(subs) for r in loop.relations]
+    h_tags += [f"relation{k}" for k in range(len(loop.relations))]
     h = [_exact_zero_constant(p, f"equality {t}", True) for p, t in zip(h, h_tags)]
     g = [_exact_zero_constant(p, f"inequality {t}", False) for p, t in zip(g, g_tags)]
     if normalize:

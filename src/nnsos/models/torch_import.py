@@ -4,7 +4,10 @@ Supported modules of an ``nn.Sequential`` (nested ones are flattened): ``Linear`
 (slope in ``[0, 1)``), ``Hardtanh`` (and its subclass ``ReLU6``), ``Identity``, ``Tanh``, ``Sigmoid``,
 ``Softplus`` (``beta = 1``), and the two modules defined here, :class:`TanhApprox` (eq:tanhSAapprox) and
 :class:`SoftplusApprox` (eq:softplusSAapprox), which map to the exact semialgebraic activations. ``Tanh``,
-``Sigmoid`` and ``Softplus`` map to the enclosures of the true functions in :mod:`nnsos.models.enclosures`.
+``Sigmoid`` and ``Softplus`` map to the true functions of :mod:`nnsos.models.smooth` (enclosures exact at the
+equilibrium). torch's ``Softplus`` returns ``x`` above its ``threshold``, which differs from softplus by at most
+``log(1 + e^-threshold)`` (``2.1e-9`` for the default 20); the imported activation is the true softplus, and
+thresholds below 20 are refused.
 
 torch is imported lazily: ``import nnsos.models.torch_import`` works without it, and the functions raise
 :class:`~nnsos.errors.InputError` asking for ``pip install torch==2.13.0``. Weight files are read with
@@ -24,10 +27,13 @@ from nnsos.errors import InputError
 from nnsos.models.activations import Activation, LeakyReLU, ReLU, Saturation
 from nnsos.models.activations import SoftplusApprox as SpA
 from nnsos.models.activations import TanhApprox as TaA
-from nnsos.models.enclosures import C_SP, C_TANH, SigmoidEnclosure, SoftplusEnclosure, TanhEnclosure
+from nnsos.models.enclosures import C_SP, C_TANH
 from nnsos.models.networks import FeedForward, Layer, with_output_layer
+from nnsos.models.smooth import Sigmoid, Softplus, Tanh
 
 __all__ = ["SoftplusApprox", "TanhApprox", "from_torch", "from_state_dict", "load_state_dict_file"]
+SOFTPLUS_THRESHOLD = 20.0
+"""Smallest torch Softplus threshold imported as the true softplus."""
 
 
 def _torch() -> Any:
@@ -86,15 +92,15 @@ def _activation(kind: str, params: Mapping[str, Any], where: str) -> Activation 
     if kind == "softplus":
         if p.pop("beta", 1.0) != 1.0:
             raise InputError(f"{where}: Softplus with beta != 1 is not supported; fold beta into the weights")
-        act = softplus = SoftplusEnclosure(**{k: p.pop(k) for k in ("c_sp", "domain_bound") if k in p})
         t = float(p.pop("threshold", 20.0))
-        # torch returns x for x > threshold; (t, t) lies in the enclosure iff lambda_sp(t) - t <= sqrt(Delta)
-        inside = softplus.domain_bound is not None and softplus.domain_bound <= t
-        if not inside and softplus.c_sp / (np.sqrt(softplus.c_sp + t * t / 4) + t / 2) > softplus.sup_error:
-            raise InputError(f"{where}: Softplus threshold {t} is too small for the softplus enclosure")
+        # torch returns x for x > threshold, log(1 + e^-t) away from softplus (module docstring)
+        if not t >= SOFTPLUS_THRESHOLD:
+            raise InputError(f"{where}: Softplus threshold {t} is below {SOFTPLUS_THRESHOLD:g}: torch's output "
+                             f"would differ from softplus by up to log(1 + e^-{t:g})")
+        act = Softplus()
     else:
         makers: dict[str, Callable[..., Activation | None]] = {
-            "relu": ReLU, "identity": lambda: None, "tanh": TanhEnclosure, "sigmoid": SigmoidEnclosure,
+            "relu": ReLU, "identity": lambda: None, "tanh": Tanh, "sigmoid": Sigmoid,
             "tanhapprox": TaA, "softplusapprox": SpA,
             "leakyrelu": lambda negative_slope=0.01: LeakyReLU(float(negative_slope)),
             "hardtanh": lambda min_val=-1.0, max_val=1.0: Saturation(float(min_val), float(max_val))}

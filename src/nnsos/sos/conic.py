@@ -2,7 +2,9 @@
 
 :func:`assemble` stacks every identity of an :class:`~nnsos.sos.program.SOSProgram` (one row per monomial
 coefficient) into :class:`~nnsos.solvers.standard_form.ConicData`, ordering the decision vector as the
-standard form's cones (free, non-negative, PSD blocks in ``svec`` storage). It returns a :class:`ConicMap`
+standard form's cones (free, non-negative, PSD blocks in ``svec`` storage; a ``1 x 1`` Gram block is a
+non-negative scalar, so it goes to the non-negative cone: thousands of scalar multipliers are not thousands of
+PSD cones). It returns a :class:`ConicMap`
 whose :meth:`~ConicMap.to_program` inverts it. Presolve and the solvers work on the standard form alone
 (:mod:`nnsos.solvers.standard_form`).
 """
@@ -35,11 +37,10 @@ def assemble(program: SOSProgram) -> tuple[ConicData, ConicMap]:
     a, b, _ = program.equality_rows()
     c, c0 = program.objective_vector()
     groups: dict[str, list[np.ndarray]] = {"free": [], "nonneg": [], "psd": []}
-    psd_sizes = []
     for var in program.variables:
-        groups[var.kind].append(np.arange(var.start, var.start + var.length))
-    for block in program.blocks:
-        psd_sizes.append(block.size)
+        kind = "nonneg" if var.kind == "psd" and var.length == 1 else var.kind  # a 1x1 Gram block is a scalar >= 0
+        groups[kind].append(np.arange(var.start, var.start + var.length))
+    psd_sizes = [block.size for block in program.blocks if block.size > 1]
     perm = np.concatenate([np.concatenate(g) if g else np.zeros(0, int) for g in groups.values()]).astype(np.int64)
     n_free = int(sum(g.size for g in groups["free"]))
     n_nonneg = int(sum(g.size for g in groups["nonneg"]))

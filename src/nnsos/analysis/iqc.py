@@ -1,0 +1,214 @@
+"""Method ``iqc``: the quadratic-constraint invariant ellipsoid of Yin, Seiler and Arcak (IEEE TAC 2021), as a baseline.
+
+The loop's nonlinearities (activations and plant functions) are described by the *quadratic constraints* among
+the loop sets: the inequalities ``g_i >= 0`` and equalities ``h_k = 0`` that are quadratic forms in the shifted
+coordinates ``dz`` (the pinched sectors ``(s - m d)(L d - s) >= 0`` of the smooth functions, with their local
+slopes over the box of the cuts, and the ReLU complementarity ``y (y - v) = 0``; optionally the products
+``g_i g_j`` of the linear homogeneous inequalities, such as ``y_i >= 0``, ``y_j - v_j >= 0``). With
+``V = x^T P x`` one SDP states::
+
+    V(x) - V(x+) - ||x||^2 - sum_i lambda_i g_i - sum_k p_k h_k      SOS (a PSD quadratic form in dz)
+    (x_k - lo_k)(hi_k - x_k) - c_k (1 - V)                           SOS in x, for every state k
+
+with ``lambda_i >= 0`` and ``c_k = (1 - 1e-3) hi_k^2`` fixed (the box ``[lo, hi] = [-hi, hi]`` of the cuts is
+symmetric about the equilibrium), and minimises ``trace(W P)``: ``W = diag(hi^2)`` first, then
+``W = P_prev^{-1}`` (a majorisation of ``log det P``, so each step enlarges the ellipse ``{V <= 1}``).
+
+**Theorem.** For a state ``x`` of ``E = {V <= 1}``, ``E`` lies in the box (second identity), so the true lifted
+point satisfies every constraint used, and the first identity gives ``V(x+) <= V(x) - ||x||^2``: ``E`` is
+invariant, ``V >= ||x||^2`` on it and ``V`` decreases strictly, so ``E`` lies in the region of attraction (LAS).
+Unlike Algorithm 1's decrease (which holds on ``Q`` only, ``eq:LocalLyapunovDecreaseCond``), this decrease
+holds wherever the constraints do, so invariance needs no identity of its own.
+
+:func:`quadratic_lyapunov_P` solves the first identity alone (no box, no objective): a common quadratic Lyapunov
+function of the loop's quadratic constraints, which starts Algorithm 1 on networks with kinks at the equilibrium.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from nnsos.analysis.claim import Claim, ProgressFn, Proof, SearchClock, size_line
+from nnsos.analysis.multipliers import accumulate, free_times, pair_products, remainder_basis, sos_times
+from nnsos.analysis.options import IQCOptions
+from nnsos.errors import InputError
+from nnsos.models.semialgebraic import LoopSets
+from nnsos.poly.affine import AffinePoly
+from nnsos.poly.basis import monomials
+from nnsos.poly.polynomial import Polynomial
+from nnsos.sos.program import SOSProgram
+
+BOX_SHRINK = 1.0 - 1e-3
+"""``c_k = BOX_SHRINK hi_k^2``: the box identity's constant Gram entry ``(1 - BOX_SHRINK) hi_k^2`` stays positive."""
+
+
+def _form(p: Polynomial, degree: int) -> bool:
+    """``p`` is a non-zero form (all monomials) of the given degree."""
+    return p.nterms > 0 and bool(np.all(p.exps.sum(axis=1) == degree))
+
+
+def quadratic_constraints(sets: LoopSets, pairs: bool) -> list[Polynomial]:
+    """The inequalities of ``sets`` that are quadratic forms in ``dz``, and with ``pairs`` the products of its
+    linear forms (the quadratic constraints a constant multiplier can use in a quadratic identity)."""
+    out = [g for g in sets.g if _form(g, 2)]
+    if pairs:
+        linear = [g for g in sets.g if _form(g, 1)]
+        out += [p for _, _, p in pair_products(linear, "linear")]
+    return out
+
+
+def _successor_check(sets: LoopSets) -> None:
+    bad = max((p.degree for p in sets.xplus), default=1)
+    if bad > 1:
+        raise InputError(f"method iqc needs a successor map affine in the state and the lifting variables (quadratic "
+                         f"constraints with V = x^T P x); this loop's has degree {bad}")
+
+
+def build_qc_program(sets: LoopSets, pairs: bool, box_hi: np.ndarray | None = None,
+                     fixed_v: Polynomial | None = None) -> tuple[SOSProgram, AffinePoly]:
+    """The quadratic-constraint program (module docstring); ``V`` is block ``V`` unless ``fixed_v`` is given.
+
+    Parameters
+    ----------
+    sets
+        Loop sets (with the cuts of a symmetric box when ``box_hi`` is given).
+    pairs
+        Also use the products of the linear homogeneous inequalities.
+    box_hi
+        Half-widths of the symmetric box whose faces the ellipse must stay inside (``None``: no box identities).
+    fixed_v
+        A given quadratic ``V`` (the program then only looks for multipliers).
+    """
+    _successor_check(sets)
+    nz, n = sets.nz, sets.n
+    prog = SOSProgram(nz, list(sets.names))
+    if fixed_v is None:
+        v, _ = prog.sos_poly(monomials(nz, 1, 1, range(n)), "V")
+    else:
+        v = AffinePoly.from_poly(fixed_v, prog.ndec)
+    zv = Polynomial.variables(nz)
+    xsq = sum((zv[i] * zv[i] for i in range(n)), Polynomial.zero(nz))
+    lhs = v - v.compose(list(sets.xplus) + zv[n:]) - xsq
+    terms = [sos_times(prog, g, 2, no_constant=False, name=f"lambda_g{i}")
+             for i, g in enumerate(quadratic_constraints(sets, pairs))]
+    terms += [free_times(prog, h, 2, min_degree=2, name=f"p_h{k}") for k, h in enumerate(sets.h)]
+    identity = lhs - accumulate(terms, prog)
+    prog.add_sos(identity, remainder_basis(identity, nz, 2, 1), "decrease")
+    if box_hi is not None:
+        for k in range(n):
+            face = (zv[k] + float(box_hi[k])) * (float(box_hi[k]) - zv[k])
+            c_k = Polynomial.constant(nz, BOX_SHRINK * float(box_hi[k]) ** 2)
+            prog.add_sos(-((1.0 - v) * c_k) + face, monomials(nz, 1, 0, range(n)), f"in_box_{sets.names[k]}")
+    return prog, v
+
+
+def _symmetric_half_widths(sets: LoopSets) -> np.ndarray:
+    if sets.valid_box is None:
+        raise InputError("method iqc needs iqc.bounds_box (the box over which the local sectors hold)")
+    lo, hi = sets.valid_box
+    if not np.allclose(-lo, hi, rtol=1e-12, atol=0.0):
+        raise InputError(f"iqc.bounds_box: the ellipse is centred at the equilibrium; expected a box symmetric about "
+                         f"it, got lo={lo.tolist()}, hi={hi.tolist()}")
+    return np.asarray(hi, dtype=float)
+
+
+def _trace_weight(prog: SOSProgram, v: AffinePoly, w: np.ndarray) -> AffinePoly:
+    """``trace(W P)`` for ``V = x^T P x`` as a functional of ``V``'s coefficients."""
+    n = w.shape[0]
+    exps, weights = [], []
+    for i in range(n):
+        for j in range(i, n):
+            e = np.zeros(prog.nvars, dtype=np.int64)
+            e[i] += 1
+            e[j] += 1
+            exps.append(e)
+            weights.append(w[i, i] if i == j else w[i, j])  # coef(x_i x_j) = 2 P_ij, weight 2 W_ij / 2
+    return v.functional(np.array(exps), np.array(weights, dtype=float))
+
+
+def _p_of(v: Polynomial, n: int) -> np.ndarray:
+    p = np.zeros((n, n))
+    for e, c in zip(v.exps, v.coefs):
+        idx = np.flatnonzero(e[:n])
+        if e[:n].sum() == 2 and len(idx) == 1:
+            p[idx[0], idx[0]] = c
+        elif e[:n].sum() == 2:
+            p[idx[0], idx[1]] = p[idx[1], idx[0]] = c / 2
+    return p
+
+
+def search_iqc(sets: LoopSets, opts: IQCOptions, solver: str = "clarabel", solver_options: dict | None = None,
+               progress: ProgressFn | None = None) -> Claim:
+    """The largest invariant ellipsoid certified by quadratic constraints (module docstring): claim LAS of
+    ``{V <= 1}``, proof ``iqc`` (identities ``decrease`` and ``in_box_<state>``)."""
+    claim = Claim("iqc", "LAS", sets, lyapunov_block=("iqc", "V"))
+    try:
+        hi = _symmetric_half_widths(sets)
+        _successor_check(sets)
+    except InputError as exc:
+        claim.failure = str(exc)
+        return claim
+    clock = SearchClock()
+    weight = np.diag(hi ** 2)
+    best = None
+    for step in range(opts.logdet_steps):
+        prog, v = build_qc_program(sets, opts.pairs, hi)
+        prog.minimize(_trace_weight(prog, v, weight))
+        clock.built()
+        if progress:
+            progress(f"iqc: step {step + 1}/{opts.logdet_steps} ({size_line(prog.sizes())})")
+        sol = clock.solved(prog.solve(solver, **(solver_options or {})))
+        if not sol.ok:
+            if best is None:
+                claim.solver_status, claim.sizes = sol.status.value, prog.sizes()
+                claim.proofs.append(Proof("iqc", sol, sets))
+            break
+        p = _p_of(sol.value(v), sets.n)
+        best = (prog, v, sol, p)
+        weight = np.linalg.inv(p)
+    if best is not None:
+        prog, v, sol, p = best
+        claim.proofs = [Proof("iqc", sol, sets)]
+        claim.solver_status, claim.sizes = sol.status.value, prog.sizes()
+        claim.lyapunov = claim.region = sol.value(v)
+        claim.region_level = 1.0
+        area = float(np.pi / np.sqrt(np.linalg.det(p))) if sets.n == 2 else None
+        claim.extra["iqc"] = {"P": p.tolist(), "ellipse_area": area, "constraints": len(quadratic_constraints(
+            sets, opts.pairs)), "half_widths": hi.tolist()}
+        claim.summary = f"quadratic-constraint ellipsoid ({opts.logdet_steps} log-det steps)"
+    claim.timing = clock.timing()
+    return claim
+
+
+def quadratic_lyapunov_P(sets: LoopSets, solver: str = "clarabel", pairs: bool = True) -> tuple[np.ndarray | None, str]:
+    """A common quadratic Lyapunov function of the loop's quadratic constraints near the equilibrium.
+
+    Solves the decrease identity of :func:`build_qc_program` without box and objective. On a network with kinks at
+    the equilibrium (ReLU without biases) the constraints ``y (y - v) = 0`` and the products of ``y >= 0``,
+    ``y - v >= 0`` describe every local activation pattern at once, so the result is a common Lyapunov function
+    of the piecewise-linear loop near 0 (where the linearisation is undefined).
+
+    Returns
+    -------
+    tuple
+        ``P`` (or ``None``) and a sentence saying what was found.
+    """
+    try:
+        prog, v = build_qc_program(sets, pairs)
+    except InputError as exc:
+        return None, str(exc)
+    sol = prog.solve(solver)
+    if not sol.ok:
+        return None, (f"no common quadratic Lyapunov function of the loop's quadratic constraints near the "
+                      f"equilibrium (solver status {sol.status.value})")
+    return _p_of(sol.value(v), sets.n), "common quadratic Lyapunov function of the quadratic constraints near 0"
+
+
+def check_quadratic_P(sets: LoopSets, p: np.ndarray, solver: str = "clarabel", pairs: bool = True) -> bool:
+    """Whether ``x^T P x`` satisfies the decrease identity of :func:`build_qc_program` (multipliers exist)."""
+    zv = Polynomial.variables(sets.nz)
+    v = Polynomial.zero(sets.nz)
+    for i in range(sets.n):
+        for j in range(sets.n):
+            v = v + zv[i] * zv[j] * float(p[i, j])
+    prog, _ = build_qc_program(sets, pairs, fixed_v=v)
+    return prog.solve(solver).ok
