@@ -29,6 +29,7 @@ from nnsos.models.activations import LeakyReLU, ReLU, Saturation
 from nnsos.models.builders import backward_euler_loop, feedforward_loop, ren_loop
 from nnsos.models.loop import NeuralLoop
 from nnsos.models.networks import FeedForward, Layer
+from nnsos.models.plant import PlantLift
 from nnsos.poly.polynomial import Polynomial
 from nnsos.problem import Problem
 
@@ -306,12 +307,73 @@ def msd() -> tuple[Problem, str]:
     return problem, "GAS"
 
 
+# ------------------------------------------------------------------ plants with sines and true tanh networks
+def _sine_loop(name: str, dynamics, ctrl: FeedForward, n: int) -> NeuralLoop:
+    """``x+ = dynamics(x, u, sin(x_1))`` with one lifted ``sin`` of the first state."""
+    v = Polynomial.variables(n + ctrl.n_outputs + 1)
+    lift = PlantLift("sin", {}, v[0], "sin(x1)")
+    return feedforward_loop(dynamics(v[:n], v[n:n + ctrl.n_outputs], v[-1]), ctrl, None, lifts=[lift], name=name)
+
+
+def _tanh_gain(k: list[float], gain: float) -> FeedForward:
+    """``u = gain * tanh(k . x)`` (one true tanh neuron)."""
+    return FeedForward([Layer.build("hidden", [k], None, "tanh"), Layer.build("out", [[gain]])])
+
+
+def pendulum_open() -> tuple[Problem, str]:
+    """Yin et al.'s pendulum (dt 0.02, g/l = 20) without control: linearisation [[1, .02], [.4, .973]], eigenvalue 1.08."""
+    def dyn(x, u, s):
+        return [x[0] + 0.02 * x[1], x[1] + 0.02 * (20.0 * s - (0.05 / 0.0375) * x[1]) + 0.0 * u[0]]
+    ctrl = FeedForward([Layer.build("out", [[0.0, 0.0]])])
+    return _problem("pendulum_open", _sine_loop("pendulum_open", dyn, ctrl, 2), 0.5, _box(1, 2)), "unstable"
+
+
+def sine_flipped() -> tuple[Problem, str]:
+    """x+ = x + 0.1 sin x + 0.2 tanh x (the stabilising tanh feedback of sine_tanh_gas with its sign flipped): slope 1.3."""
+    loop = _sine_loop("sine_flipped", lambda x, u, s: [x[0] + 0.1 * s + 0.1 * u[0]], _tanh_gain([1.0], 2.0), 1)
+    return _problem("sine_flipped", loop, 0.5, _box(1)), "unstable"
+
+
+def tanh_radius_101() -> tuple[Problem, str]:
+    """x+ = 1.21 x - 0.2 tanh(x): linearisation 1.01 > 1 at the origin (unstable, repelling near 0)."""
+    x, u = Polynomial.variables(2)
+    loop = feedforward_loop([1.21 * x + u], _tanh_gain([1.0], -0.2), ["x"], name="tanh_radius_101")
+    return _problem("tanh_radius_101", loop, 0.5, _box(1)), "unstable"
+
+
+def tanh_gas() -> tuple[Problem, str]:
+    """x+ = 0.5 x - 0.2 tanh(x): 0 <= tanh(x)/x <= 1, so 0.3 |x| <= |x+| <= 0.5 |x| for every x (GAS)."""
+    x, u = Polynomial.variables(2)
+    loop = feedforward_loop([0.5 * x + u], _tanh_gain([1.0], -0.2), ["x"], name="tanh_gas")
+    return _problem("tanh_gas", loop, 0.5, _box(2)), "GAS"
+
+
+def sine_tanh_gas() -> tuple[Problem, str]:
+    """x+ = x + 0.1 sin x - 0.2 tanh x: |x+| < |x| for x != 0 (x > 0: 0.1 sin x < 0.2 tanh x, 1.9 x > 0.2 tanh x; odd).
+
+    For ``0 < x < 1``: ``sin x <= x`` and ``tanh x >= x - x^3/3 > x/2``; for ``x >= 1``: ``0.2 tanh x >= 0.15 > 0.1``;
+    and ``2x + 0.1 sin x >= 1.9 x > 0.2 tanh x``. So ``V = x^2`` decreases strictly and is radially unbounded.
+    """
+    loop = _sine_loop("sine_tanh_gas", lambda x, u, s: [x[0] + 0.1 * s + 0.1 * u[0]], _tanh_gain([1.0], -2.0), 1)
+    return _problem("sine_tanh_gas", loop, 0.5, _box(2)), "GAS"
+
+
+def quotient_gas() -> tuple[Problem, str]:
+    """x+ = x / (3 + sin x): 3 + sin x >= 2, so |x+| <= |x| / 2 for every x (GAS)."""
+    x, u, s, r = Polynomial.variables(4)
+    lifts = [PlantLift("sin", {}, x, "sin(x)"), PlantLift("reciprocal", {"sign": 1, "min_abs": 2.0}, 3.0 + s, "1/(3 + sin(x))")]
+    ctrl = FeedForward([Layer.build("out", [[0.0]])])
+    loop = feedforward_loop([x * r + 0.0 * u], ctrl, ["x"], lifts=lifts, name="quotient_gas")
+    return _problem("quotient_gas", loop, 0.5, _box(2)), "GAS"
+
+
 LOOPS: dict[str, Callable[[], tuple[Problem, str]]] = {f.__name__: f for f in (
     lin_expanding, lin_spiral_out, lin_identity, lin_rotation, lin_jordan, cubic_marginal, limit_cycle,
     relu_positive_feedback, leaky_positive_feedback, relu_one_sided, leaky_one_sided, relu_marginal_one_sided,
-    relu_one_sided_2d, sat_weak, backward_euler_unstable, counterexample,
-    sat1d, sat_strong_big_q, cubic_relu, sat_lqr, sat_lqr_relu_pair,
-    lin_stable, leaky_stable, relu_stabilised, backward_euler_relu, ren_stable, msd)}
+    relu_one_sided_2d, sat_weak, backward_euler_unstable, counterexample, pendulum_open, sine_flipped,
+    tanh_radius_101, sat1d, sat_strong_big_q, cubic_relu, sat_lqr, sat_lqr_relu_pair,
+    lin_stable, leaky_stable, relu_stabilised, backward_euler_relu, ren_stable, msd, tanh_gas, sine_tanh_gas,
+    quotient_gas)}
 
 
 def justification(name: str) -> str:

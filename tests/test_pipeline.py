@@ -29,7 +29,7 @@ def _claim(example: str, method: str) -> tuple[Claim, Simulation]:
 
 
 def test_every_method_is_a_registered_unit():
-    assert METHODS == tuple(UNITS) == ("global", "local", "local-sdp-only", "reduced", "sequential")
+    assert METHODS == tuple(UNITS) == ("global", "local", "local-sdp-only", "reduced", "sequential", "iqc")
     assert {u.proves for u in UNITS.values()} == {"GAS", "LAS", None}
 
 

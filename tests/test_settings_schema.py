@@ -14,13 +14,13 @@ import pytest
 import yaml
 
 from nnsos.analysis.multipliers import pair_products
-from nnsos.analysis.options import (GlobalOptions, LocalOptions, ModelOptions, SequentialOptions, Settings,
+from nnsos.analysis.options import (GlobalOptions, IQCOptions, LocalOptions, ModelOptions, SequentialOptions, Settings,
                                     file_fields, options_model, settings_table_markdown)
 from nnsos.analysis.reduced import sg_terms
 from nnsos.analysis.reductions import Reductions
 from nnsos.analysis.sequential_sdp import FAMILIES
 from nnsos.errors import InputError
-from nnsos.io.problem_file import ANALYSIS_KEYS, SEQUENTIAL_KEYS, problem_from_dict
+from nnsos.io.problem_file import ANALYSIS_KEYS, SECTION_MODELS, problem_from_dict
 from nnsos.models.semialgebraic import build_loop_sets
 from nnsos.poly.polynomial import Polynomial
 from nnsos.problem import METHODS
@@ -140,15 +140,18 @@ def test_every_setting_of_a_file_is_applied():
            "sigma_q": "quartic", "eq_degree": 2, "workers": 1, "grow": True, "families": list(FAMILIES + ("g_pairs",)),
            "pairs_keep": 5, "ls_tol": 0.02, "initial_P": [[2.0, 0.5], [0.5, 1.0]], "bounds_box": [[-1, 1], [-0.5, 0.5]],
            "samples": 300, "steps": 9, "seed": 4}
-    assert set(flat) | {"method", "region", "box", "sequential", "reductions"} == ANALYSIS_KEYS
-    assert set(seq) == SEQUENTIAL_KEYS
+    iqc = {"bounds_box": [[-2, 2], [-1, 1]], "logdet_steps": 2, "pairs": True, "samples": 200, "steps": 8, "seed": 5}
+    assert set(flat) | {"method", "region", "box", "sequential", "iqc", "reductions"} == ANALYSIS_KEYS
+    assert set(seq) == set(file_fields(SECTION_MODELS["sequential"]))
+    assert set(iqc) == set(file_fields(SECTION_MODELS["iqc"]))
     doc = with_entry(with_entry(EXPLICIT, ("analysis", "sequential"), seq), ("analysis", "reductions"), {"facial": False})
+    doc = with_entry(doc, ("analysis", "iqc"), iqc)
     for key, value in flat.items():
         doc["analysis"][key] = value
     prob = problem_from_dict(doc)
     for method in METHODS:
         opts = prob.settings.for_method(method, prob.region, prob.box)
-        own = seq if method == "sequential" else flat
+        own = {"sequential": seq, "iqc": iqc}.get(method, flat)
         for key in file_fields(type(opts)):
             got = getattr(opts, key)
             if key == "bounds_box":
@@ -157,7 +160,8 @@ def test_every_setting_of_a_file_is_applied():
                 got = np.asarray(got).tolist()
             assert got == own[key], (method, key)
         if hasattr(opts, "reductions"):
-            assert opts.reductions == Reductions(facial=False) and opts.box is not None
+            assert opts.reductions == Reductions(facial=False)
+        assert "box" not in type(opts).model_fields or opts.box is not None
     assert len(prob.settings.for_method("local", prob.region).q) == 1
 
 
@@ -180,8 +184,8 @@ def test_schema_defaults_are_the_methods_defaults():
     assert {k: build[k].default for k in ModelOptions.model_fields} == ModelOptions().model_dump()
     assert build["eliminate"].default == Reductions().eliminate
     # the re-simulation of a result without recorded options uses its method's steps (reduced: 30, not 10)
-    assert [options_model(m)().steps for m in METHODS] == [10, 30, 30, 30, 30]
-    assert [Settings().for_method(m).steps for m in METHODS] == [10, 30, 30, 30, 30]
+    assert [options_model(m)().steps for m in METHODS] == [10, 30, 30, 30, 30, 30]
+    assert [Settings().for_method(m).steps for m in METHODS] == [10, 30, 30, 30, 30, 30]
 
 
 def test_settings_container():
@@ -200,13 +204,13 @@ def test_settings_container():
         Settings(local=LocalOptions(box=box))
     with pytest.raises(InputError, match="unknown method"):
         options_model("magic")
-    assert {options_model(m) for m in METHODS} == {GlobalOptions, LocalOptions, SequentialOptions}
+    assert {options_model(m) for m in METHODS} == {GlobalOptions, LocalOptions, SequentialOptions, IQCOptions}
 
 
 def test_recorded_options_are_json_and_complete():
     rec = SequentialOptions(initial_P=np.eye(2), bounds_box=([-1.0, -1.0], [1.0, 1.0])).record()
     assert rec["initial_P"] == [[1.0, 0.0], [0.0, 1.0]] and rec["bounds_box"] == [[-1.0, -1.0], [1.0, 1.0]]
-    assert set(rec) == SEQUENTIAL_KEYS and set(LocalOptions().record()) == set(file_fields(LocalOptions))
+    assert set(rec) == set(file_fields(SECTION_MODELS["sequential"])) and set(LocalOptions().record()) == set(file_fields(LocalOptions))
 
 
 def test_readme_settings_table_is_the_schema():

@@ -111,6 +111,8 @@ def verify(problem_file: Path = typer.Argument(..., help="problem YAML file"), m
 @_reported
 def example(name: Optional[str] = typer.Argument(None, help="example name (see --list)"),
             list_: bool = typer.Option(False, "--list", help="list the built-in examples"),
+            variant: Optional[str] = typer.Option(None, help="variant of the example: runs <name>_<variant> "
+                                                  "(e.g. pendulum_yin --variant relu32)"),
             method: Optional[str] = METHOD, solver: str = SOLVER, out: Optional[Path] = OUT,
             time_limit: Optional[float] = TIME_LIMIT, max_memory: Optional[str] = MAX_MEMORY,
             debug: bool = DEBUG) -> None:
@@ -122,7 +124,7 @@ def example(name: Optional[str] = typer.Argument(None, help="example name (see -
         for key, text in describe().items():
             print(f"{key:16s} {text}")
         raise typer.Exit(0)
-    _run(get_example(name), method, solver, out, time_limit)
+    _run(get_example(f"{name}_{variant}" if variant else name), method, solver, out, time_limit)
 
 
 @app.command()

@@ -15,7 +15,7 @@ import numpy as np
 
 from nnsos.analysis.claim import Claim, ProgressFn
 from nnsos.analysis.methods import METHODS as METHOD_UNITS
-from nnsos.analysis.options import SequentialOptions, Settings, validated
+from nnsos.analysis.options import Settings, validated
 from nnsos.analysis.result import AnalysisResult
 from nnsos.check.pipeline import Simulation, conclude
 from nnsos.errors import InputError, ProgramTooLarge
@@ -105,9 +105,18 @@ def run_method(problem: Problem, method: str | None = None, solver: str = "clara
     solver_options = {**reductions.solver_kwargs(), **(solver_options or {})}
     opts = problem.settings.for_method(method, problem.region, problem.box)
     # cuts valid on a box of states: only a method that proves its region inside that box may use them
-    bounds_box = getattr(opts, "bounds_box", None) if unit.bounded_cuts else None
-    sets = build_loop_sets(problem.loop, eliminate=reductions.eliminate, bounds_box=bounds_box,
-                           **problem.settings.model.model_dump())
+    bounds_box = getattr(opts, "cuts_box", getattr(opts, "bounds_box", None)) if unit.bounded_cuts else None
+    try:
+        sets = build_loop_sets(problem.loop, eliminate=reductions.eliminate, bounds_box=bounds_box,
+                               **problem.settings.model.model_dump())
+    except InputError as exc:
+        if bounds_box is None or getattr(opts, "bounds_box", None) is not None:
+            raise
+        # the box defaulted to the problem's (iqc): a loop without interval bounds gets a reason, not an error
+        sets = build_loop_sets(problem.loop, eliminate=reductions.eliminate, **problem.settings.model.model_dump())
+        claim = Claim(method, unit.proves or "LAS", sets, failure=f"no local sectors over analysis.box: {exc}")
+        claim.extra["options"] = opts.record()
+        return conclude(claim, Simulation(opts.samples, opts.steps, opts.seed, problem.box), solver, started)
     bounded = sorted({a.name for a in problem.loop.activations if getattr(a, "domain_bound", None) is not None})
     if bounded:
         # an enclosure valid only for |v| <= B proves nothing where the certified set leaves that domain, and

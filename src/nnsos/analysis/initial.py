@@ -12,7 +12,7 @@ import numpy as np
 import scipy.linalg as la
 from scipy.optimize import minimize
 
-from nnsos.analysis.iqc import check_quadratic_P, quadratic_lyapunov_P
+from nnsos.analysis.iqc import check_quadratic_P, quadratic_form, quadratic_lyapunov_P
 from nnsos.errors import InputError
 from nnsos.models.loop import NeuralLoop
 from nnsos.models.semialgebraic import LoopSets, build_loop_sets
@@ -47,15 +47,6 @@ def _near_zero(sets: LoopSets) -> LoopSets:
         return sets
 
 
-def _quadratic(sets: LoopSets, p: np.ndarray) -> Polynomial:
-    zv = Polynomial.variables(sets.nz)
-    sq = Polynomial.zero(sets.nz)
-    for i in range(sets.n):
-        for j in range(sets.n):
-            sq = sq + zv[i] * zv[j] * float(p[i, j])
-    return sq
-
-
 def initial_sigma_q(sets: LoopSets, p: np.ndarray | None = None, solver: str = "clarabel"
                     ) -> tuple[Polynomial | None, str]:
     """``x^T P x`` with ``P - A_lin^T P A_lin = I``, or the given ``P``; ``None`` with a reason when there is none.
@@ -76,12 +67,12 @@ def initial_sigma_q(sets: LoopSets, p: np.ndarray | None = None, solver: str = "
             p, found = quadratic_lyapunov_P(near, solver)
             if p is None:
                 return None, f"{why}; {found}: no initial solution"
-            return _quadratic(sets, p), f"{why}; {found}"
+            return quadratic_form(sets, p), f"{why}; {found}"
         p = np.asarray(p, dtype=float)
         if p.shape != a.shape or not np.allclose(p, p.T) or not check_quadratic_P(near, 0.5 * (p + p.T), solver):
             raise InputError(f"initial_P: {why}, so it must be a symmetric {a.shape[0]}x{a.shape[0]} common quadratic "
                              "Lyapunov function of the loop's quadratic constraints near 0; this one is not")
-        return _quadratic(sets, 0.5 * (p + p.T)), f"{why}; initial_P is a common quadratic Lyapunov function near 0"
+        return quadratic_form(sets, 0.5 * (p + p.T)), f"{why}; initial_P is a common quadratic Lyapunov function near 0"
     if rho >= 1.0 - 1e-9:  # without kinks the loop near 0 is its linearisation: no quadratic V exists
         return None, f"the linearisation at the origin has spectral radius {rho:.10g} >= 1: no initial solution"
     if p is None:
@@ -93,7 +84,7 @@ def initial_sigma_q(sets: LoopSets, p: np.ndarray | None = None, solver: str = "
         if not margin > 0:
             raise InputError(f"initial_P must be a symmetric {a.shape[0]}x{a.shape[0]} matrix with P - A_lin^T P A_lin "
                              f"positive definite (smallest eigenvalue {margin:.3g})")
-    return _quadratic(sets, 0.5 * (p + p.T)), f"A_lin spectral radius {rho:.4g}"
+    return quadratic_form(sets, 0.5 * (p + p.T)), f"A_lin spectral radius {rho:.4g}"
 
 
 def inscribed_lyapunov_P(a_lin: np.ndarray, halfspaces: np.ndarray, margin: float = 1e-3) -> np.ndarray:

@@ -8,13 +8,15 @@ slopes over the box of the cuts, and the ReLU complementarity ``y (y - v) = 0``;
 ``V = x^T P x`` one SDP states::
 
     V(x) - V(x+) - ||x||^2 - sum_i lambda_i g_i - sum_k p_k h_k      SOS (a PSD quadratic form in dz)
-    (x_k - lo_k)(hi_k - x_k) - c_k (1 - V)                           SOS in x, for every state k
+    (x_k - lo_k)(hi_k - x_k) - c_k (gamma - V)                       SOS in x, for every state k
 
-with ``lambda_i >= 0`` and ``c_k = (1 - 1e-3) hi_k^2`` fixed (the box ``[lo, hi] = [-hi, hi]`` of the cuts is
-symmetric about the equilibrium), and minimises ``trace(W P)``: ``W = diag(hi^2)`` first, then
-``W = P_prev^{-1}`` (a majorisation of ``log det P``, so each step enlarges the ellipse ``{V <= 1}``).
+with ``lambda_i >= 0`` and ``c_k = (1 - 1e-3) hi_k^2 / gamma`` fixed (the box ``[lo, hi] = [-hi, hi]`` of the cuts
+is symmetric about the equilibrium). The search (margin ``1e-6 ||x||^2``, ``gamma = 1``, so the box sets the scale
+of ``P``) minimises ``trace(W P)``: ``W = diag(hi^2)`` first, then ``W = P_prev^{-1}`` (a majorisation of
+``log det P``, so each step enlarges the ellipse); the certificate is the same ellipse with the theorem's margin,
+``V = (1 + 1e-3) x^T P x / 1e-6`` on ``gamma = 1e6``, its multipliers found by a feasibility solve.
 
-**Theorem.** For a state ``x`` of ``E = {V <= 1}``, ``E`` lies in the box (second identity), so the true lifted
+**Theorem.** For a state ``x`` of ``E = {V <= gamma}``, ``E`` lies in the box (second identity), so the true lifted
 point satisfies every constraint used, and the first identity gives ``V(x+) <= V(x) - ||x||^2``: ``E`` is
 invariant, ``V >= ||x||^2`` on it and ``V`` decreases strictly, so ``E`` lies in the region of attraction (LAS).
 Unlike Algorithm 1's decrease (which holds on ``Q`` only, ``eq:LocalLyapunovDecreaseCond``), this decrease
@@ -39,6 +41,11 @@ from nnsos.sos.program import SOSProgram
 
 BOX_SHRINK = 1.0 - 1e-3
 """``c_k = BOX_SHRINK hi_k^2``: the box identity's constant Gram entry ``(1 - BOX_SHRINK) hi_k^2`` stays positive."""
+MARGIN = 1e-3
+"""The certified ``V`` is ``(1 + MARGIN)`` times the (rescaled) optimum, so that its identities hold with a PSD margin."""
+SEARCH_MARGIN = 1e-6
+"""Decrease margin of the search; the certificate is ``V = (1 + MARGIN) x^T P x / SEARCH_MARGIN`` on the level
+``1 / SEARCH_MARGIN`` (the same ellipse, the theorem's margin ``||x||^2``)."""
 
 
 def _form(p: Polynomial, degree: int) -> bool:
@@ -64,7 +71,8 @@ def _successor_check(sets: LoopSets) -> None:
 
 
 def build_qc_program(sets: LoopSets, pairs: bool, box_hi: np.ndarray | None = None,
-                     fixed_v: Polynomial | None = None) -> tuple[SOSProgram, AffinePoly]:
+                     fixed_v: Polynomial | None = None, margin: float = 1.0, level: float = 1.0
+                     ) -> tuple[SOSProgram, AffinePoly]:
     """The quadratic-constraint program (module docstring); ``V`` is block ``V`` unless ``fixed_v`` is given.
 
     Parameters
@@ -76,17 +84,20 @@ def build_qc_program(sets: LoopSets, pairs: bool, box_hi: np.ndarray | None = No
     box_hi
         Half-widths of the symmetric box whose faces the ellipse must stay inside (``None``: no box identities).
     fixed_v
-        A given quadratic ``V`` (the program then only looks for multipliers).
+        A given quadratic ``V``: block ``V``'s coefficients are pinned to it (identity ``V_given``), so the program
+        only looks for multipliers.
+    margin, level
+        The decrease margin ``margin ||x||^2`` (the theorem's is 1; the search uses a small one, so that the box and
+        not the margin sets the scale of ``P``) and the level ``gamma`` of the ellipse ``{V <= gamma}``.
     """
     _successor_check(sets)
     nz, n = sets.nz, sets.n
     prog = SOSProgram(nz, list(sets.names))
-    if fixed_v is None:
-        v, _ = prog.sos_poly(monomials(nz, 1, 1, range(n)), "V")
-    else:
-        v = AffinePoly.from_poly(fixed_v, prog.ndec)
+    v, _ = prog.sos_poly(monomials(nz, 1, 1, range(n)), "V")
+    if fixed_v is not None:  # V stays the Gram leaf the theorem names, its coefficients pinned
+        prog.add_zero(v - fixed_v, "V_given")
     zv = Polynomial.variables(nz)
-    xsq = sum((zv[i] * zv[i] for i in range(n)), Polynomial.zero(nz))
+    xsq = sum((zv[i] * zv[i] * margin for i in range(n)), Polynomial.zero(nz))
     lhs = v - v.compose(list(sets.xplus) + zv[n:]) - xsq
     terms = [sos_times(prog, g, 2, no_constant=False, name=f"lambda_g{i}")
              for i, g in enumerate(quadratic_constraints(sets, pairs))]
@@ -96,8 +107,8 @@ def build_qc_program(sets: LoopSets, pairs: bool, box_hi: np.ndarray | None = No
     if box_hi is not None:
         for k in range(n):
             face = (zv[k] + float(box_hi[k])) * (float(box_hi[k]) - zv[k])
-            c_k = Polynomial.constant(nz, BOX_SHRINK * float(box_hi[k]) ** 2)
-            prog.add_sos(-((1.0 - v) * c_k) + face, monomials(nz, 1, 0, range(n)), f"in_box_{sets.names[k]}")
+            c_k = Polynomial.constant(nz, BOX_SHRINK * float(box_hi[k]) ** 2 / level)
+            prog.add_sos(-((level - v) * c_k) + face, monomials(nz, 1, 0, range(n)), f"in_box_{sets.names[k]}")
     return prog, v
 
 
@@ -125,6 +136,16 @@ def _trace_weight(prog: SOSProgram, v: AffinePoly, w: np.ndarray) -> AffinePoly:
     return v.functional(np.array(exps), np.array(weights, dtype=float))
 
 
+def quadratic_form(sets: LoopSets, p: np.ndarray) -> Polynomial:
+    """``x^T P x`` in the variables of ``sets``."""
+    zv = Polynomial.variables(sets.nz)
+    v = Polynomial.zero(sets.nz)
+    for i in range(sets.n):
+        for j in range(sets.n):
+            v = v + zv[i] * zv[j] * float(p[i, j])
+    return v
+
+
 def _p_of(v: Polynomial, n: int) -> np.ndarray:
     p = np.zeros((n, n))
     for e, c in zip(v.exps, v.coefs):
@@ -148,31 +169,34 @@ def search_iqc(sets: LoopSets, opts: IQCOptions, solver: str = "clarabel", solve
         claim.failure = str(exc)
         return claim
     clock = SearchClock()
-    weight = np.diag(hi ** 2)
-    best = None
+    weight, p_best = np.diag(hi ** 2), None
     for step in range(opts.logdet_steps):
-        prog, v = build_qc_program(sets, opts.pairs, hi)
+        prog, v = build_qc_program(sets, opts.pairs, hi, margin=SEARCH_MARGIN)
         prog.minimize(_trace_weight(prog, v, weight))
         clock.built()
         if progress:
-            progress(f"iqc: step {step + 1}/{opts.logdet_steps} ({size_line(prog.sizes())})")
+            progress(f"iqc: log-det step {step + 1}/{opts.logdet_steps} ({size_line(prog.sizes())})")
         sol = clock.solved(prog.solve(solver, **(solver_options or {})))
         if not sol.ok:
-            if best is None:
+            if p_best is None:
                 claim.solver_status, claim.sizes = sol.status.value, prog.sizes()
                 claim.proofs.append(Proof("iqc", sol, sets))
             break
-        p = _p_of(sol.value(v), sets.n)
-        best = (prog, v, sol, p)
-        weight = np.linalg.inv(p)
-    if best is not None:
-        prog, v, sol, p = best
+        p_best = _p_of(sol.value(v), sets.n)
+        weight = np.linalg.inv(p_best)
+    if p_best is not None:
+        # the optimum is on the boundary (singular Gram matrices): the certificate is the slightly smaller ellipse
+        # of (1 + MARGIN) P, whose multipliers a feasibility solve finds with a PSD margin
+        p_cert, level = (1.0 + MARGIN) * p_best / SEARCH_MARGIN, 1.0 / SEARCH_MARGIN
+        prog, v = build_qc_program(sets, opts.pairs, hi, fixed_v=quadratic_form(sets, p_cert), level=level)
+        clock.built()
+        sol = clock.solved(prog.solve(solver, **(solver_options or {})))
         claim.proofs = [Proof("iqc", sol, sets)]
         claim.solver_status, claim.sizes = sol.status.value, prog.sizes()
-        claim.lyapunov = claim.region = sol.value(v)
-        claim.region_level = 1.0
-        area = float(np.pi / np.sqrt(np.linalg.det(p))) if sets.n == 2 else None
-        claim.extra["iqc"] = {"P": p.tolist(), "ellipse_area": area, "constraints": len(quadratic_constraints(
+        claim.lyapunov = claim.region = quadratic_form(sets, p_cert)
+        claim.region_level = level
+        area = float(np.pi / np.sqrt(np.linalg.det(p_cert / level))) if sets.n == 2 else None
+        claim.extra["iqc"] = {"P": p_cert.tolist(), "ellipse_area": area, "constraints": len(quadratic_constraints(
             sets, opts.pairs)), "half_widths": hi.tolist()}
         claim.summary = f"quadratic-constraint ellipsoid ({opts.logdet_steps} log-det steps)"
     claim.timing = clock.timing()
@@ -205,10 +229,5 @@ def quadratic_lyapunov_P(sets: LoopSets, solver: str = "clarabel", pairs: bool =
 
 def check_quadratic_P(sets: LoopSets, p: np.ndarray, solver: str = "clarabel", pairs: bool = True) -> bool:
     """Whether ``x^T P x`` satisfies the decrease identity of :func:`build_qc_program` (multipliers exist)."""
-    zv = Polynomial.variables(sets.nz)
-    v = Polynomial.zero(sets.nz)
-    for i in range(sets.n):
-        for j in range(sets.n):
-            v = v + zv[i] * zv[j] * float(p[i, j])
-    prog, _ = build_qc_program(sets, pairs, fixed_v=v)
+    prog, _ = build_qc_program(sets, pairs, fixed_v=quadratic_form(sets, p))
     return prog.solve(solver).ok

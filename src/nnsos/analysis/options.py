@@ -183,12 +183,17 @@ class IQCOptions(SimulationCheck):
 
     bounds_box: Box | None = Field(
         None, description="box of states, symmetric about the equilibrium, over which the local sectors hold; the "
-                          "ellipse is proven inside it", json_schema_extra={"file": "box"})
+                          "ellipse is proven inside it (none: analysis.box)", json_schema_extra={"file": "box"})
     logdet_steps: int = _count(4, "SDPs of the log-det majorisation (trace(W P), W = P_prev^-1) enlarging the "
                                   "ellipse")
     pairs: bool = Field(False, strict=True, description="also use the products of the linear homogeneous "
                                                         "inequalities (e.g. y_i >= 0, y_j - v_j >= 0 of ReLUs)")
     box: Box | None = _from_entry("analysis.box", BOX_TEXT, default=None)
+
+    @property
+    def cuts_box(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The box of the local sectors: ``bounds_box``, else the problem's ``box``."""
+        return self.bounds_box if self.bounds_box is not None else self.box
 
 
 class ModelOptions(BaseModel):
@@ -367,7 +372,8 @@ def _default_text(value: Any) -> str:
 
 
 TABLE_SECTIONS = ((GlobalOptions, "analysis.", "global"), (LocalOptions, "analysis.", "local, local-sdp-only, reduced"),
-                  (SequentialOptions, "analysis.sequential.", "sequential"), (Reductions, "analysis.reductions.", "all"))
+                  (SequentialOptions, "analysis.sequential.", "sequential"), (IQCOptions, "analysis.iqc.", "iqc"),
+                  (Reductions, "analysis.reductions.", "all"))
 
 
 def _joined(uses: list[tuple[str, FieldInfo, dict]], text: Any) -> str:

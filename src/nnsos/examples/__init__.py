@@ -111,12 +111,33 @@ def mpc_problem(epochs: int = 2000, samples_grid: int = 250, sequential: dict | 
                    curves=[(np.asarray(meta["feasible_polygon"]), "MPC feasible set")])
 
 
+def _benchmark(module: str, builder: str, *args: str) -> Callable[[], Problem]:
+    """A builder of :mod:`nnsos.examples.benchmarks`, imported when the example is built."""
+
+    def build() -> Problem:
+        import importlib
+
+        return getattr(importlib.import_module(f"nnsos.examples.benchmarks.{module}"), builder)(*args)
+
+    return build
+
+
 EXAMPLES: dict[str, tuple[str, Callable[[], Problem]]] = {
     "msd": ("paper: implicit mass-spring-damper, global stability with a quartic V (default, make demo)", _msd),
     "counterexample": ("paper Example 1: x+ = 2x over Q = {x^2 <= 1/4}; must never be certified", _counterexample),
     "mpc": ("paper: ReLU network imitating a tube MPC; Algorithm 1 vs two-step (trains once, cached)", mpc_problem),
     "sat1d": ("x+ = 1.5x - sat(x): locally, not globally stable; region of attraction (-2, 2)", _sat1d),
     "sat_lqr": ("paper's saturated unstable plant with its LQR gain: local stability only", _sat_lqr),
+    "pendulum_yin": ("benchmark: pendulum (true sin) with Yin et al.'s 2-32-32-1 tanh network; Algorithm 1 vs the "
+                     "iqc ellipse (--variant relu32, leaky_relu32)", _benchmark("pendulum_yin", "problem", "tanh32")),
+    "pendulum_yin_relu32": ("benchmark: pendulum_yin with the 2-32-32-1 ReLU network",
+                            _benchmark("pendulum_yin", "problem", "relu32")),
+    "pendulum_yin_leaky_relu32": ("benchmark: pendulum_yin with the 2-32-32-1 leaky ReLU network (slope 0.6)",
+                                  _benchmark("pendulum_yin", "problem", "leaky_relu32")),
+    "pendulum_lsnc": ("benchmark: pendulum (true sin) with Yang et al.'s clamped 2-8-8-8-1 ReLU network; vs their "
+                      "x^T P x < 75.25", _benchmark("lsnc", "pendulum_problem")),
+    "path_tracking_lsnc": ("benchmark: path tracking (sin, cos, quotient) with Yang et al.'s clamped ReLU network; "
+                           "vs their x^T P x < 1.858", _benchmark("lsnc", "path_tracking_problem")),
 }
 
 

@@ -19,7 +19,7 @@ import numpy as np
 from nnsos.errors import InputError, NNSOSError
 from nnsos.io.documents import load_document
 from nnsos.io.expressions import parse_plant, parse_polynomial
-from nnsos.analysis.options import (GlobalOptions, LocalOptions, SequentialOptions, Settings, field_extra,
+from nnsos.analysis.options import (GlobalOptions, IQCOptions, LocalOptions, SequentialOptions, Settings, field_extra,
                                     file_fields, validated)
 from nnsos.analysis.reductions import Reductions
 from nnsos.models.activations import make_activation
@@ -46,9 +46,9 @@ CONTROLLER_SOURCES = {"layers": ({"layers"}, "with inline layers every layer nam
                       "state_dict": ({"state_dict", "architecture"}, "controller.architecture names every layer's "
                                                                      "activation"),
                       "type ren": ({"type", "matrices", "activations"}, "a REN is given by matrices and activations")}
-ANALYSIS_OWN = {"method", "region", "box", "sequential", "reductions"}  # the others are the methods' own settings
+SECTION_MODELS = {"sequential": SequentialOptions, "iqc": IQCOptions}  # methods with a section of their own
+ANALYSIS_OWN = {"method", "region", "box", "reductions", *SECTION_MODELS}  # the others: the methods' own settings
 ANALYSIS_KEYS = ANALYSIS_OWN | set(file_fields(GlobalOptions)) | set(file_fields(LocalOptions))
-SEQUENTIAL_KEYS = set(file_fields(SequentialOptions))
 
 
 def _require(mapping: dict, key: str, where: str) -> Any:
@@ -334,7 +334,8 @@ def _with_analysis(name: str, description: str, loop, spec: Any, states: list[st
     reductions = _check_keys(_optional(spec, "reductions", {}), set(Reductions.names()), "analysis.reductions")
     settings = Settings(global_=validated(GlobalOptions, own[GlobalOptions], "analysis"),
                         local=validated(LocalOptions, own[LocalOptions], "analysis"),
-                        sequential=_sequential_settings(_optional(spec, "sequential", {}), len(states)),
+                        sequential=_section("sequential", _optional(spec, "sequential", {}), len(states)),
+                        iqc=_section("iqc", _optional(spec, "iqc", {}), len(states)),
                         reductions=validated(Reductions, reductions, "analysis.reductions"))
     return Problem(name, loop, method, region, box, settings, description)
 
@@ -347,12 +348,13 @@ def _box(value: Any, where: str, n_states: int) -> tuple[np.ndarray, np.ndarray]
     return arr[:, 0].copy(), arr[:, 1].copy()
 
 
-def _sequential_settings(spec: Any, n_states: int) -> SequentialOptions:
-    """``analysis.sequential``: Algorithm 1's settings (:class:`~nnsos.analysis.options.SequentialOptions`); a
-    box is written as one ``[lo, hi]`` row per state, a matrix as ``n x n`` rows."""
-    values = dict(_check_keys(spec, SEQUENTIAL_KEYS, "analysis.sequential"))
-    for key, info in file_fields(SequentialOptions).items():
-        form, where = field_extra(info, "file"), f"analysis.sequential.{key}"
+def _section(name: str, spec: Any, n_states: int) -> Any:
+    """``analysis.sequential`` (Algorithm 1) or ``analysis.iqc``: a method's own settings, validated by its model
+    (:data:`SECTION_MODELS`); a box is written as one ``[lo, hi]`` row per state, a matrix as ``n x n`` rows."""
+    model = SECTION_MODELS[name]
+    values = dict(_check_keys(spec, set(file_fields(model)), f"analysis.{name}"))
+    for key, info in file_fields(model).items():
+        form, where = field_extra(info, "file"), f"analysis.{name}.{key}"
         if form is not None and values.get(key) is not None:
             values[key] = _box(values[key], where, n_states) if form == "box" else _matrix(values[key], where, (n_states,) * 2)
-    return validated(SequentialOptions, values, "analysis.sequential")
+    return validated(model, values, f"analysis.{name}")

@@ -1,0 +1,109 @@
+"""The state-feedback benchmarks of Yang, Dai, Shi, Tedrake and Zhang (ICML 2024): pendulum and path tracking.
+
+Both controllers are 2-8-8-8-1 ReLU networks with biases whose applied input is
+``u = clamp(net(x) - net(0) + u_eq, lo, hi)``: ``-net(0) + u_eq`` is folded into the output layer's bias (so
+``u(0) = u_eq`` up to rounding) and the clamp is an input saturation (the pair of ReLU neurons). The plants are the
+true ones of the READMEs in ``data/``:
+
+* ``pendulum-lsnc2024``: ``theta+ = theta + dt w``, ``w+ = w + dt (-beta/(m l^2) w + g/l sin(theta) + u/(m l^2))``
+  (dt 0.05, m 0.15, l 0.5, beta 0.1, g 9.81, clamp +-0.75, u_eq 0);
+* ``path-tracking-lsnc2024``: ``d+ = d + dt v sin(theta)``, ``theta+ = theta + dt (v u / L - cos(theta) /
+  (r/v - sin(theta)))`` (dt 0.05, v 2, L 1, r 10, clamp +-0.5, u_eq = L / r): lifts ``sin``, ``cos`` and the
+  reciprocal of ``r/v - sin(theta)`` (its range ``[4, 6]`` is proven by :class:`~nnsos.models.plant.PlantExpressions`),
+  the quotient their product, with the relation ``sin^2 + cos^2 = 1``.
+
+The peer region is the published ``{x^T P x < level}`` (``lyapunov_P.csv``) inside the box.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from nnsos.analysis.options import SequentialOptions, Settings
+from nnsos.examples.benchmarks import Peer, benchmark_problem, data_dir, direct_step
+from nnsos.models.builders import plant_loop
+from nnsos.models.loop import NeuralLoop
+from nnsos.models.networks import FeedForward, Layer
+from nnsos.models.plant import PlantExpressions, PlantLift
+from nnsos.poly.polynomial import Polynomial
+from nnsos.problem import Problem
+
+
+@dataclass(frozen=True)
+class Benchmark:
+    """One of the two benchmarks: data folder, clamp, equilibrium input, the peer's level and the box."""
+
+    folder: str
+    clamp: tuple[float, float]
+    u_eq: float
+    level: float
+    half_width: float
+
+    @property
+    def box(self) -> tuple[np.ndarray, np.ndarray]:
+        """The box of the peer's certificate (areas and figures)."""
+        return -np.full(2, self.half_width), np.full(2, self.half_width)
+
+    def peer_P(self) -> np.ndarray:
+        """The peer's Lyapunov matrix ``P`` (``lyapunov_P.csv``)."""
+        return np.loadtxt(data_dir(self.folder) / "lyapunov_P.csv", delimiter=",", ndmin=2)
+
+
+PENDULUM = Benchmark("pendulum-lsnc2024", (-0.75, 0.75), 0.0, 75.2487, 12.0)
+PATH_TRACKING = Benchmark("path-tracking-lsnc2024", (-0.5, 0.5), 0.1, 1.8576, 3.0)
+
+
+def pendulum_plant(dt: float = 0.05, m: float = 0.15, length: float = 0.5, beta: float = 0.1,
+                   g: float = 9.81) -> PlantExpressions:
+    """The pendulum in ``[theta, w, u, s]`` with ``s = sin(theta)``."""
+    theta, w, u, s = Polynomial.variables(4)
+    ml2 = m * length * length
+    polys = [theta + w * dt, w + (w * (-beta / ml2) + s * (g / length) + u * (1.0 / ml2)) * dt]
+    return PlantExpressions(polys, [PlantLift("sin", {}, theta, "sin(theta)")], [], ["theta", "w"], ["u"])
+
+
+def path_tracking_plant(dt: float = 0.05, v: float = 2.0, length: float = 1.0, radius: float = 10.0
+                        ) -> PlantExpressions:
+    """Path tracking in ``[d, theta, u, s, c, r]`` with ``s = sin(theta)``, ``c = cos(theta)``,
+    ``r = 1 / (radius / v - s)``."""
+    d, theta, u, s, c, r = Polynomial.variables(6)
+    lifts = [PlantLift("sin", {}, theta, "sin(theta)"), PlantLift("cos", {}, theta, "cos(theta)"),
+             PlantLift("reciprocal", {"sign": 1, "min_abs": radius / v - 1.0}, s * -1.0 + radius / v,
+                       f"1/({radius / v:g} - sin(theta))")]
+    polys = [d + s * (dt * v), theta + (u * (v / length) - c * r) * dt]
+    return PlantExpressions(polys, lifts, [s * s + c * c - 1.0], ["d", "theta"], ["u"])
+
+
+def controller(bench: Benchmark) -> FeedForward:
+    """``net(x) - net(0) + u_eq`` (without the clamp): the published network, output bias shifted."""
+    net = FeedForward.from_csv_dir(data_dir(bench.folder), "relu")
+    out = net.layers[-1]
+    shift = bench.u_eq - net.forward(np.zeros(net.n_inputs))
+    last = Layer.build("layers[-1]", out.W.copy(), out.b + shift, "identity")
+    return FeedForward(list(net.layers[:-1]) + [last])
+
+
+def loop(bench: Benchmark, expressions: PlantExpressions, name: str) -> NeuralLoop:
+    """The closed loop with the clamp as an input saturation (the pair of ReLU neurons)."""
+    return plant_loop(expressions, controller(bench), bench.clamp, "relu_pair", name)
+
+
+def _problem(name: str, bench: Benchmark, expressions: PlantExpressions, bounds_half: np.ndarray,
+             **sequential) -> Problem:
+    settings = Settings(sequential=SequentialOptions(bounds_box=(-bounds_half, bounds_half), **sequential))
+    peer = Peer(f"published {{x^T P x < {bench.level:g}}} (Yang et al. 2024)", bench.peer_P(), bench.level)
+    step = direct_step(expressions, controller(bench), bench.clamp)
+    return benchmark_problem(name, loop(bench, expressions, name), bench.box, settings, peer, step)
+
+
+def pendulum_problem() -> Problem:
+    """Algorithm 1 on the pendulum of ``pendulum-lsnc2024``."""
+    return _problem("pendulum_lsnc", PENDULUM, pendulum_plant(), np.array([6.0, 12.0]), rel_tol=0.01,
+                    ls_tol=0.01, time_budget_s=480.0)
+
+
+def path_tracking_problem() -> Problem:
+    """Algorithm 1 on the path tracking of ``path-tracking-lsnc2024``."""
+    return _problem("path_tracking_lsnc", PATH_TRACKING, path_tracking_plant(), np.array([3.0, 3.0]), rel_tol=0.01,
+                    ls_tol=0.01, time_budget_s=480.0)

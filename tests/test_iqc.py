@@ -1,0 +1,75 @@
+"""Method ``iqc`` (quadratic-constraint ellipse, Yin et al. 2021) and Algorithm 1's start on kinks at the equilibrium."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from nnsos.analysis.initial import initial_sigma_q, kinks_at_equilibrium
+from nnsos.analysis.iqc import quadratic_lyapunov_P
+from nnsos.analysis.options import IQCOptions, Settings
+from nnsos.models.activations import ReLU
+from nnsos.models.loop import NeuralLoop
+from nnsos.models.semialgebraic import build_loop_sets
+from nnsos.poly.polynomial import Polynomial
+from nnsos.problem import Problem, run_method
+from soundness_suite import LOOPS
+
+
+def _one_neuron(act, gain: float, bias: float = 0.0) -> NeuralLoop:
+    x, w = Polynomial.variables(2)
+    shift = act.forward(np.array([bias]))[0]
+    return NeuralLoop(np.array([[1.0]]), np.zeros((1, 1)), np.array([bias]), [act], [0.5 * x + gain * (w - shift)],
+                      ["x"])
+
+
+def test_iqc_fills_the_box_of_a_linear_loop():
+    """x+ = A x with |eig| 0.65: the largest ellipse of the unit box, the unit disc (area pi), is certified."""
+    problem, _ = LOOPS["lin_stable"]()
+    res = run_method(problem, "iqc")
+    assert res.verdict == "LAS", res.reason
+    assert res.extra["iqc"]["ellipse_area"] == pytest.approx(np.pi, rel=5e-3)
+    assert res.extra["iqc"]["ellipse_area"] < np.pi  # inside the box, never beyond
+
+
+def test_iqc_true_tanh_and_its_refusals():
+    problem, _ = LOOPS["tanh_gas"]()
+    res = run_method(problem, "iqc")
+    assert res.verdict == "LAS", res.reason
+    level = res.region_level
+    assert res.region(np.array([[1.99]]))[0] <= level < res.region(np.array([[2.01]]))[0]  # the whole box [-2, 2]
+    unstable, _ = LOOPS["tanh_radius_101"]()
+    assert run_method(unstable, "iqc").verdict == "not_certified"
+    lopsided = dataclasses.replace(problem, settings=Settings(iqc=IQCOptions(bounds_box=(np.array([-1.0]),
+                                                                                          np.array([2.0])))))
+    res = run_method(lopsided, "iqc")
+    assert res.verdict == "not_certified" and "symmetric" in res.reason
+
+
+def test_iqc_refuses_a_nonlinear_successor_map():
+    problem, _ = LOOPS["quotient_gas"]()
+    res = run_method(problem, "iqc")
+    assert res.verdict == "not_certified" and "affine" in res.reason
+
+
+def test_kinks_found_only_at_kinks():
+    assert kinks_at_equilibrium(_one_neuron(ReLU(), -0.3)) == ["w1"]
+    assert kinks_at_equilibrium(_one_neuron(ReLU(), -0.3, bias=0.5)) == []
+
+
+def test_algorithm1_starts_on_a_kink():
+    """x+ = 0.5 x - 0.3 relu(x): slopes 0.2 and 0.5, a kink at 0 (linearisation undefined): the start is a common
+    quadratic Lyapunov function of both pieces, and Algorithm 1 certifies; with slope 1.3 on one side none exists."""
+    stable = build_loop_sets(_one_neuron(ReLU(), -0.3))
+    sq, why = initial_sigma_q(stable)
+    assert sq is not None and "kinks" in why, why
+    problem = Problem("kink", stable.loop, "sequential", box=(np.array([-2.0]), np.array([2.0])),
+                      settings=Settings.model_validate({"sequential": {"workers": 1, "max_iter": 2}}))
+    res = run_method(problem, "sequential")
+    assert res.verdict == "LAS", res.reason
+    unstable = build_loop_sets(_one_neuron(ReLU(), 0.8))
+    p, why = quadratic_lyapunov_P(unstable)
+    assert p is None and "no common quadratic" in why
+    sq, why = initial_sigma_q(unstable)
+    assert sq is None and "no initial solution" in why
