@@ -121,7 +121,7 @@ def test_yin_iqc_uses_the_same_symmetric_box():
 @pytest.mark.parametrize("name, level", [("pendulum_lsnc", 75.2487), ("path_tracking_lsnc", 1.8576)])
 def test_peer_area_positive_inside_box(name, level):
     problem = get_example(name)
-    post = BenchmarkAreas(problem.box, problem.postprocess.peer, grid=80, steps=200)
+    post = BenchmarkAreas(problem.box, problem.postprocess.peer, problem.postprocess.step, grid=80, steps=300)
     empty = AnalysisResult("not_certified", "test", "sequential", "clarabel", "n/a")
     out = post(problem, empty)
     areas = out["areas"]

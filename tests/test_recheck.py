@@ -332,3 +332,34 @@ def test_changed_constraint_polynomial_rejected(sat_result, tmp_path, in_entry):
     assert rep["verdict"] == "rejected"
     why = rep["loop_binding"]["local_sdp"]["binding"]["reason"]
     assert ("differs from the loop's" if in_entry else "mul node decrease") in why, why
+
+
+IQC_YAML = """\
+name: tanh_iqc
+states: [x]
+plant:
+  dynamics: ["0.5*x + u"]
+controller:
+  layers:
+    - {W: [[1.0]], b: [0.0], activation: tanh}
+    - {W: [[-0.2]], b: [0.0]}
+analysis:
+  method: iqc
+  box: [[-2, 2]]
+"""
+
+
+def test_iqc_region_level_is_bound(tmp_path):
+    """The iqc ellipse {V <= gamma}: nnsos check binds the level to the gamma of the box identities' c_k (gamma - V)."""
+    problem = tmp_path / "iqc.yaml"
+    problem.write_text(IQC_YAML)
+    res = nnsos("verify", str(problem), "--out", str(tmp_path / "out"))
+    assert res.returncode == 0, res.stderr
+    data = json.loads((tmp_path / "out" / "result.json").read_text())
+    assert data["verdict"] == "LAS", data["reason"]
+    rep = recheck(data, samples=3000, starts=5, rebuild=rebuild)
+    assert rep["verdict"] == "confirmed" and rep["binding"]["checked"] and rep["binding"]["level"], rep["reason"]
+    grown = copy.deepcopy(data)
+    grown["region"]["level"] = 1.5 * data["region"]["level"]
+    rep = recheck(grown, samples=3000, starts=5, rebuild=rebuild)
+    assert rep["verdict"] == "rejected" and "exceeds the certified gamma" in rep["reason"]

@@ -50,13 +50,27 @@ def _in_cert_vars(p: Polynomial, names: list[str], cvars: list[str], lifting: di
     return p.compose(subs) if subs else None
 
 
+def _level_minus_v(node: dict) -> float | None:
+    """``gamma`` when the ``sum`` node is the tree ``gamma - V`` (a constant and ``-1`` times the Lyapunov Gram leaf)."""
+    terms = node.get("terms", [])
+    if len(terms) != 2:
+        return None
+    consts = [t for t in terms if t.get("op") == "const"]
+    minus = [t for t in terms if t.get("op") == "scale" and float(t.get("factor", 0.0)) == -1.0
+             and t["term"].get("op") == "gram" and t["term"]["gram"].get("block") in LYAPUNOV_BLOCKS]
+    if len(consts) != 1 or len(minus) != 1:
+        return None
+    c = read_poly(consts[0]["poly"], "gamma")
+    return c.coefficient([0] * c.nvars) if c.nterms <= 1 and not c.exps.any() else None
+
+
 def _binding(data: dict, certs: dict) -> dict:
     """Are the reported ``lyapunov`` and ``region`` the polynomials the certificate proves things about?
 
     ``V`` is the Gram leaf named ``P`` (global) or ``V`` (local, sequential). A region that is a sublevel set
     of ``V`` must have its level below the certified ``gamma``: the scalar ``gamma``, or the constant ``c`` of a
     fixed ``c - V`` (variant "fixed") or of one multiplied by a ``sigma_gamma*`` block (variant "bisection"),
-    the smallest found. Any other region must be the Gram leaf ``sigma_q`` (sequential; its level ``alpha``
+    or of a tree ``gamma - V`` (``iqc``'s box identities ``c_k (gamma - V)``), the smallest found. Any other region must be the Gram leaf ``sigma_q`` (sequential; its level ``alpha``
     is a constant of the identities and is not bound here).
     Parts that cannot be located are reported as not checked (``"lyapunov"``, ``"region"``, ``"level"``:
     ``None``); ``checked`` is true when everything claimed was bound.
@@ -82,6 +96,8 @@ def _binding(data: dict, certs: dict) -> dict:
                     out["max_difference"] = max(out["max_difference"], float(err))
             if node.get("op") == "linear" and node.get("vars") == ["gamma"]:
                 gammas.append(float(np.dot(read_floats(node["scale"], "gamma"), read_floats(node["values"], "gamma"))))
+            elif node.get("op") == "sum" and (level := _level_minus_v(node)) is not None:
+                gammas.append(level)  # the tree gamma - V with V the Lyapunov Gram leaf (iqc's c_k (gamma - V))
             elif node.get("op") in ("mul", "const") and v_c is not None:
                 mult = node["op"] == "mul" and str(node["term"].get("gram", {}).get("block", "")).startswith("sigma_gamma")
                 c = read_poly(node["poly"], "gamma - V") + v_c  # constant iff the node is gamma - V

@@ -19,7 +19,8 @@ import numpy as np
 from nnsos.errors import InputError, NNSOSError
 from nnsos.io.documents import load_document
 from nnsos.io.expressions import parse_plant, parse_polynomial
-from nnsos.analysis.options import (GlobalOptions, IQCOptions, LocalOptions, SequentialOptions, Settings, field_extra,
+from nnsos.analysis.options import (GlobalOptions, IQCOptions, LocalOptions, SequentialOptions, Settings,
+                                    SimulationCheck, field_extra,
                                     file_fields, validated)
 from nnsos.analysis.reductions import Reductions
 from nnsos.models.activations import make_activation
@@ -46,7 +47,7 @@ CONTROLLER_SOURCES = {"layers": ({"layers"}, "with inline layers every layer nam
                       "state_dict": ({"state_dict", "architecture"}, "controller.architecture names every layer's "
                                                                      "activation"),
                       "type ren": ({"type", "matrices", "activations"}, "a REN is given by matrices and activations")}
-SECTION_MODELS = {"sequential": SequentialOptions, "iqc": IQCOptions}  # methods with a section of their own
+SECTION_MODELS: dict[str, type[SimulationCheck]] = {"sequential": SequentialOptions, "iqc": IQCOptions}  # own sections
 ANALYSIS_OWN = {"method", "region", "box", "reductions", *SECTION_MODELS}  # the others: the methods' own settings
 ANALYSIS_KEYS = ANALYSIS_OWN | set(file_fields(GlobalOptions)) | set(file_fields(LocalOptions))
 

@@ -110,7 +110,7 @@ class BenchmarkAreas:
     box: tuple[np.ndarray, np.ndarray]
     peer: Peer
     step: StateFn
-    grid: int = 300
+    grid: int = 150
     steps: int = 1000
     masks: dict[str, np.ndarray] = field(default_factory=dict)
 
