@@ -315,6 +315,11 @@ def _sine_loop(name: str, dynamics, ctrl: FeedForward, n: int) -> NeuralLoop:
     return feedforward_loop(dynamics(v[:n], v[n:n + ctrl.n_outputs], v[-1]), ctrl, None, lifts=[lift], name=name)
 
 
+def _cuts(box: tuple[np.ndarray, np.ndarray]) -> dict:
+    """Local settings giving the two-step methods the cuts of ``box`` (they then prove ``Q`` inside it)."""
+    return {"bounds_box": box}
+
+
 def _tanh_gain(k: list[float], gain: float) -> FeedForward:
     """``u = gain * tanh(k . x)`` (one true tanh neuron)."""
     return FeedForward([Layer.build("hidden", [k], None, "tanh"), Layer.build("out", [[gain]])])
@@ -325,20 +330,21 @@ def pendulum_open() -> tuple[Problem, str]:
     def dyn(x, u, s):
         return [x[0] + 0.02 * x[1], x[1] + 0.02 * (20.0 * s - (0.05 / 0.0375) * x[1]) + 0.0 * u[0]]
     ctrl = FeedForward([Layer.build("out", [[0.0, 0.0]])])
-    return _problem("pendulum_open", _sine_loop("pendulum_open", dyn, ctrl, 2), 0.5, _box(1, 2)), "unstable"
+    return _problem("pendulum_open", _sine_loop("pendulum_open", dyn, ctrl, 2), 0.5, _box(1, 2),
+                    local=_cuts(_box(1, 2))), "unstable"
 
 
 def sine_flipped() -> tuple[Problem, str]:
     """x+ = x + 0.1 sin x + 0.2 tanh x (the stabilising tanh feedback of sine_tanh_gas with its sign flipped): slope 1.3."""
     loop = _sine_loop("sine_flipped", lambda x, u, s: [x[0] + 0.1 * s + 0.1 * u[0]], _tanh_gain([1.0], 2.0), 1)
-    return _problem("sine_flipped", loop, 0.5, _box(1)), "unstable"
+    return _problem("sine_flipped", loop, 0.5, _box(1), local=_cuts(_box(1))), "unstable"
 
 
 def tanh_radius_101() -> tuple[Problem, str]:
     """x+ = 1.21 x - 0.2 tanh(x): linearisation 1.01 > 1 at the origin (unstable, repelling near 0)."""
     x, u = Polynomial.variables(2)
     loop = feedforward_loop([1.21 * x + u], _tanh_gain([1.0], -0.2), ["x"], name="tanh_radius_101")
-    return _problem("tanh_radius_101", loop, 0.5, _box(1)), "unstable"
+    return _problem("tanh_radius_101", loop, 0.5, _box(1), local=_cuts(_box(1))), "unstable"
 
 
 def tanh_gas() -> tuple[Problem, str]:
@@ -355,7 +361,7 @@ def sine_tanh_gas() -> tuple[Problem, str]:
     and ``2x + 0.1 sin x >= 1.9 x > 0.2 tanh x``. So ``V = x^2`` decreases strictly and is radially unbounded.
     """
     loop = _sine_loop("sine_tanh_gas", lambda x, u, s: [x[0] + 0.1 * s + 0.1 * u[0]], _tanh_gain([1.0], -2.0), 1)
-    return _problem("sine_tanh_gas", loop, 0.5, _box(2)), "GAS"
+    return _problem("sine_tanh_gas", loop, 0.5, _box(2), local=_cuts(_box(2))), "GAS"
 
 
 def quotient_gas() -> tuple[Problem, str]:

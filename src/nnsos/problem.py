@@ -161,7 +161,7 @@ def run_problem(problem: Problem, method: str | None = None, solver: str = "clar
             progress(f"comparison: method {other}")
         res = run_method(problem, other, solver, solver_options, progress)
         comparison[other] = {"verdict": res.verdict, "reason": res.reason, "timing": res.timing, "sdp": res.sdp,
-                             "certified_area_in_box": region_area(problem, res)}
+                             "certified_area_in_box": region_area(problem, res), "details": res.extra.get(other)}
     if comparison:
         result.extra["comparison"] = comparison
     if problem.postprocess is not None:

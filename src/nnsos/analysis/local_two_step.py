@@ -7,6 +7,8 @@
    ``eq:SublevelSetCond``: ``sigma_q q - sigma_gamma (gamma - V) - sum sigma_i g_i - sum p h`` is SOS;
    variant ``"fixed"`` fixes ``sigma_gamma = 1`` and maximises ``gamma`` in one SDP, variant ``"bisection"``
    keeps ``sigma_gamma`` free and bisects on ``gamma``.
+   With a ``bounds_box`` (constraints valid only on a box of states, e.g. the smooth functions' local sectors),
+   step 1 also proves ``Q`` inside that box (identities ``in_box_<state>``).
 3. **Check** ``V(zeta(0)) < gamma``: only then is ``L_gamma(V)`` an invariant subset of ``Q`` with the
    origin in its interior, and Theorem ``thm:CustomLyapunovFunctionProof`` gives LAS.
 
@@ -22,7 +24,7 @@ from nnsos.analysis.options import LocalOptions
 from nnsos.analysis.claim import Claim, ProgressFn, Proof, SearchClock, size_line
 from nnsos.analysis.reduced import reduced_lyapunov
 from nnsos.sos.certificate import CertificateReport, check_certificate
-from nnsos.models.semialgebraic import LoopSets, SuccessorSets, require_unbounded, with_successor
+from nnsos.models.semialgebraic import LoopSets, SuccessorSets, with_successor
 from nnsos.poly.affine import AffinePoly
 from nnsos.poly.basis import monomials
 from nnsos.poly.polynomial import Polynomial
@@ -73,7 +75,24 @@ def build_local_sdp(sets: LoopSets, opts: LocalOptions, reduced: bool = False) -
     terms += [free_times(prog, hk, target, min_degree=2, name=f"p_h{k}") for k, hk in enumerate(h)]
     identity = lhs - accumulate(terms, prog)
     prog.add_sos(identity, remainder_basis(identity, nv, target, 1, opts.reductions.newton), "decrease")
+    if sets.valid_box is not None:
+        _q_in_box(prog, sets, qs)
     return prog, v
+
+
+def _q_in_box(prog: SOSProgram, sets: LoopSets, qs: list[Polynomial]) -> None:
+    """``Q`` inside the cuts' box: ``(x_k - lo_k)(hi_k - x_k) - sum_i s_ki q_i`` SOS in ``x`` for every state, so
+    that the constraints valid only on the box (``bounds_box``) hold wherever the decrease identity is used."""
+    assert sets.valid_box is not None
+    lo, hi = sets.valid_box
+    xv = Polynomial.variables(prog.nvars)
+    for k in range(sets.n):
+        face = (xv[k] - float(lo[k])) * (float(hi[k]) - xv[k])
+        target = identity_degree(face, *qs)
+        terms = [sos_times(prog, q, target, range(sets.n), no_constant=False, name=f"s_{k}_q{i}")
+                 for i, q in enumerate(qs)]
+        identity = face - accumulate(terms, prog)
+        prog.add_sos(identity, monomials(prog.nvars, target // 2, 0, range(sets.n)), f"in_box_{sets.names[k]}")
 
 
 def build_sublevel_sdp(sets: LoopSets, opts: LocalOptions, vpoly: Polynomial, gamma: float | None = None,
@@ -174,7 +193,6 @@ def search_local(sets: LoopSets, opts: LocalOptions, solver: str = "clarabel", s
     (method ``reduced``). ``local-sdp-only`` claims step 1 alone, which by paper Example 1 proves nothing: its
     claim carries that diagnostic and is never certified.
     """
-    require_unbounded(sets)
     sopts = solver_options or {}
     method = "local-sdp-only" if sdp_only else ("reduced" if reduced else "local")
     clock = SearchClock()

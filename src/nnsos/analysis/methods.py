@@ -61,9 +61,9 @@ class Method:
 
 METHODS: dict[str, Method] = {
     "global": Method("global", "GAS", False, False, search_global),
-    "local": Method("local", "LAS", True, False, search_local),
-    "local-sdp-only": Method("local-sdp-only", None, True, False, partial(search_local, sdp_only=True)),
-    "reduced": Method("reduced", "LAS", True, False, partial(search_local, reduced=True)),
+    "local": Method("local", "LAS", True, True, search_local),
+    "local-sdp-only": Method("local-sdp-only", None, True, True, partial(search_local, sdp_only=True)),
+    "reduced": Method("reduced", "LAS", True, True, partial(search_local, reduced=True)),
     "sequential": Method("sequential", "LAS", False, True, search_sequential),
     "iqc": Method("iqc", "LAS", False, True, search_iqc),
 }

@@ -137,6 +137,10 @@ class LocalOptions(SimulationCheck):
     box: Box | None = _from_entry("analysis.box", BOX_TEXT, default=None)
     bisection_steps: int = _count(30, "bisection steps of the sublevel variant bisection", low=0)
     max_factors: int = _count(2, "method reduced: most factors g_i in one product of S_g")
+    bounds_box: Box | None = Field(
+        None, description="box of states: the loop gets the cuts valid there (ReLU chords, the smooth functions' "
+                          "local sectors and Taylor bounds) and step 1 proves Q inside it",
+        json_schema_extra={"file": "box"})
     reductions: Reductions = _from_entry("analysis.reductions", REDUCTIONS_TEXT, default_factory=Reductions)
 
 

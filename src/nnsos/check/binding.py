@@ -70,7 +70,7 @@ MAX_FACTORS = 3  # largest product of inequalities a multiplier may carry (reduc
 LoopLike = LoopSets | SuccessorSets
 HYPOTHESES: dict[str, tuple[str, ...]] = {
     "decrease": ("decrease",),  # global: eq:SDPFormulationGlobalAsymptoticStability
-    "local_sdp": ("decrease",),  # two-step, step 1: eq:LocalLyapunovDecreaseCond on Q
+    "local_sdp": ("decrease", "in_box_"),  # two-step, step 1: eq:LocalLyapunovDecreaseCond on Q (Q in the cuts' box)
     "sublevel": ("sublevel",),  # two-step, step 2: eq:SublevelSetCond, one per q_i
     "sequential": ("decrease", "invariance", "in_box_"),  # Algorithm 1: decrease, eq:BarrierCond, Q in the cuts' box
     "iqc": ("decrease", "in_box_"),  # quadratic constraints: decrease wherever they hold, {V <= 1} in the box

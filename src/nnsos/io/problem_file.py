@@ -331,7 +331,8 @@ def _with_analysis(name: str, description: str, loop, spec: Any, states: list[st
         raise InputError(f"analysis.region: expected a list of polynomial expressions, got {region_spec!r:.80}")
     region = [parse_polynomial(q, states, f"analysis.region[{i}]") for i, q in enumerate(region_spec)]
     box = _box(spec["box"], "analysis.box", len(states)) if spec.get("box") is not None else None
-    own = {model: {k: v for k, v in spec.items() if k in file_fields(model)} for model in (GlobalOptions, LocalOptions)}
+    own = {model: _file_forms(model, {k: v for k, v in spec.items() if k in file_fields(model)}, "analysis", len(states))
+           for model in (GlobalOptions, LocalOptions)}
     reductions = _check_keys(_optional(spec, "reductions", {}), set(Reductions.names()), "analysis.reductions")
     settings = Settings(global_=validated(GlobalOptions, own[GlobalOptions], "analysis"),
                         local=validated(LocalOptions, own[LocalOptions], "analysis"),
@@ -349,13 +350,21 @@ def _box(value: Any, where: str, n_states: int) -> tuple[np.ndarray, np.ndarray]
     return arr[:, 0].copy(), arr[:, 1].copy()
 
 
+def _file_forms(model: type[SimulationCheck], values: dict, where: str, n_states: int) -> dict:
+    """The entries of a method's settings that a file writes in their own form: a box as one ``[lo, hi]`` row per
+    state, a matrix as ``n x n`` rows."""
+    values = dict(values)
+    for key, info in file_fields(model).items():
+        form, at = field_extra(info, "file"), f"{where}.{key}"
+        if form is not None and values.get(key) is not None:
+            values[key] = _box(values[key], at, n_states) if form == "box" else _matrix(values[key], at, (n_states,) * 2)
+    return values
+
+
 def _section(name: str, spec: Any, n_states: int) -> Any:
     """``analysis.sequential`` (Algorithm 1) or ``analysis.iqc``: a method's own settings, validated by its model
-    (:data:`SECTION_MODELS`); a box is written as one ``[lo, hi]`` row per state, a matrix as ``n x n`` rows."""
+    (:data:`SECTION_MODELS`)."""
     model = SECTION_MODELS[name]
-    values = dict(_check_keys(spec, set(file_fields(model)), f"analysis.{name}"))
-    for key, info in file_fields(model).items():
-        form, where = field_extra(info, "file"), f"analysis.{name}.{key}"
-        if form is not None and values.get(key) is not None:
-            values[key] = _box(values[key], where, n_states) if form == "box" else _matrix(values[key], where, (n_states,) * 2)
+    values = _file_forms(model, _check_keys(spec, set(file_fields(model)), f"analysis.{name}"), f"analysis.{name}",
+                         n_states)
     return validated(model, values, f"analysis.{name}")
