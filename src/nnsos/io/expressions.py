@@ -11,6 +11,11 @@ lifting variable ``s_k``: ``f(a)`` for ``f`` in :data:`FUNCTIONS` (``a`` affine 
 earlier lifts), ``1/d`` (``reciprocal``, ``d`` affine and provably bounded away from zero for all states and
 inputs) and ``sqrt(a)`` (``a`` provably positive); the proofs are ball arithmetic
 (:func:`~nnsos.models.plant.lift_ranges`). Each ``sin(a)``/``cos(a)`` pair adds the relation ``s^2 + c^2 = 1``.
+With ``lift_products`` (problem entry ``plant.lift_products: true``) a product of a number and two or more factors
+of one and the same state or input, one of them not polynomial (``cos(t)/(5 - sin(t))``, ``t*sin(t)``), is lifted
+whole as one ``univariate`` function of that variable (:mod:`nnsos.models.univariate`), so that the successor map
+stays affine in the lifts (smaller programs for the methods with box cuts; its enclosure holds only over a box,
+while factor-by-factor lifts keep exact global relations such as ``r d = 1``); its denominators are proven first.
 
 No text can run code or never finish: a token check comes before sympy sees the text, and the expansion is
 bounded before it is computed (``MAX_DEGREE``, ``MAX_TERMS``). Every error is an
@@ -57,7 +62,8 @@ def parse_polynomial(text: Any, names: list[str], where: str) -> Polynomial:
                          f"({type(exc).__name__})") from None
 
 
-def parse_plant(texts: list, states: list[str], inputs: list[str], where: str = "plant.dynamics") -> PlantExpressions:
+def parse_plant(texts: list, states: list[str], inputs: list[str], where: str = "plant.dynamics",
+                lift_products: bool = False) -> PlantExpressions:
     """Parse plant dynamics (one expression per state, numbers allowed) into lifted polynomial form.
 
     Parameters
@@ -69,6 +75,8 @@ def parse_plant(texts: list, states: list[str], inputs: list[str], where: str = 
         The variable names.
     where
         The entry, for messages (``plant.dynamics[i]``).
+    lift_products
+        Lift a one-variable product of non-polynomial factors whole (``univariate``, module docstring).
 
     Returns
     -------
@@ -97,11 +105,11 @@ def parse_plant(texts: list, states: list[str], inputs: list[str], where: str = 
             raise
         except Exception as exc:  # noqa: BLE001 - sympy raises many types for malformed text
             raise InputError(f"{entry}: cannot parse {text!r} ({type(exc).__name__})") from None
-    return plant_from_sympy(exprs, states, inputs, where)
+    return plant_from_sympy(exprs, states, inputs, where, lift_products)
 
 
-def plant_from_sympy(exprs: list, states: list[str], inputs: list[str], where: str = "plant.dynamics"
-                     ) -> PlantExpressions:
+def plant_from_sympy(exprs: list, states: list[str], inputs: list[str], where: str = "plant.dynamics",
+                     lift_products: bool = False) -> PlantExpressions:
     """Lifted polynomial form of plant dynamics given as sympy expressions.
 
     Parameters
@@ -113,6 +121,8 @@ def plant_from_sympy(exprs: list, states: list[str], inputs: list[str], where: s
         The variable names.
     where
         The entry, for messages.
+    lift_products
+        Lift a one-variable product of non-polynomial factors whole (``univariate``, module docstring).
 
     Returns
     -------
@@ -122,7 +132,7 @@ def plant_from_sympy(exprs: list, states: list[str], inputs: list[str], where: s
     """
     import sympy
 
-    lifter = _Lifter(list(states), list(inputs))
+    lifter = _Lifter(list(states), list(inputs), lift_products)
     bodies = [lifter.guarded(lambda e, entry: lifter.body(sympy.sympify(e), entry), e, f"{where}[{i}]")
               for i, e in enumerate(exprs)]
     symbols = lifter.symbols()
@@ -141,9 +151,10 @@ def plant_from_sympy(exprs: list, states: list[str], inputs: list[str], where: s
 class _Lifter:
     """Replaces non-polynomial sub-expressions by lifting symbols, bottom-up, one per distinct sub-expression."""
 
-    def __init__(self, states: list[str], inputs: list[str]) -> None:
+    def __init__(self, states: list[str], inputs: list[str], lift_products: bool = False) -> None:
         import sympy
 
+        self.lift_products = lift_products
         self.by_name = {n: sympy.Symbol(n) for n in states + inputs}
         self.n_free = len(self.by_name)
         self.keys: dict[tuple[str, Any], int] = {}  # (function, expanded argument) -> lift index
@@ -187,6 +198,8 @@ class _Lifter:
             if not np.isfinite(value):
                 raise InputError(f"{where}: the constant {e} is not a finite real number")
             return sympy.Float(value)
+        if e.is_Mul and self.lift_products and self.one_variable_product(e):
+            return self.lift_univariate(e, where)
         if e.is_Add or e.is_Mul:
             return e.func(*[self.rewrite(a, where) for a in e.args])
         if e.is_Pow:
@@ -206,12 +219,33 @@ class _Lifter:
         raise InputError(f"{where}: cannot read {e} ({type(e).__name__}); accepted functions: "
                          f"{', '.join(FUNCTIONS)}")
 
-    def lift(self, function: str, arg: Any, original: Any, where: str, text: str) -> Any:
+    def one_variable_product(self, e: Any) -> bool:
+        """``e`` is a product of a number and at least two factors of one and the same state or input, at least one
+        of them not polynomial (``cos(t) / (5 - sin(t))``, ``t sin(t)``): it is lifted whole (``univariate``)."""
+        factors = [a for a in e.args if not a.is_number]
+        syms = e.free_symbols
+        return (len(factors) >= 2 and len(syms) == 1 and next(iter(syms)).name in self.by_name
+                and any(not a.is_polynomial(*syms) for a in factors))
+
+    def lift_univariate(self, e: Any, where: str) -> Any:
+        """The lifting symbol of the one-variable product ``e`` as ``univariate`` of its variable, once its factors'
+        denominators and square roots are proven away from their singular points for every real argument (the
+        factor-by-factor lifting of a scratch lifter does that), so that it is finite on all of R."""
+        import sympy
+
+        (sym,) = e.free_symbols
+        scratch = _Lifter(list(self.by_name), [])
+        for factor in e.args:
+            scratch.rewrite(factor, where)
+        text = str(e.xreplace({sym: sympy.Symbol("v")}))
+        return self.lift("univariate", sym, sym, where, str(e), {"expr": text})
+
+    def lift(self, function: str, arg: Any, original: Any, where: str, text: str, extra: dict | None = None) -> Any:
         """The lifting symbol of ``function(arg)`` (``arg`` already rewritten), created on first use."""
         import sympy
 
         _expansion_guard(arg, text, [str(s) for s in self.symbols()], where, lifted=False)
-        key = (function, sympy.expand(arg))
+        key = (function + (f":{extra['expr']}" if extra else ""), sympy.expand(arg))
         if key in self.keys:
             return self.dummies[self.keys[key]]
         poly = _to_polynomial(key[1], self.symbols(), text, where)
@@ -228,7 +262,7 @@ class _Lifter:
             raise InputError(f"{where}: sqrt argument must be provably positive for all states and inputs; cannot "
                              f"prove {original} >= c > 0 (its range is [{arg_range.lo:g}, {arg_range.hi:g}])")
         self.keys[key] = len(self.lifts)
-        self.lifts.append(PlantLift(function, params, poly, text))
+        self.lifts.append(PlantLift(function, {**params, **(extra or {})}, poly, text))
         self.ranges.append(lift_range(function, arg_range))
         self.dummies.append(sympy.Dummy(f"s{len(self.dummies) + 1}"))
         return self.dummies[-1]

@@ -30,11 +30,11 @@ from nnsos.models.plant import PlantExpressions
 from nnsos.problem import METHODS, Problem
 
 TOP_KEYS = {"name", "description", "states", "inputs", "plant", "controller", "analysis"}
-PLANT_KEYS = {"type", "dynamics", "input_saturation", "saturation_form", "ts", "A", "B", "nonlinearities"}
+PLANT_KEYS = {"type", "dynamics", "lift_products", "input_saturation", "saturation_form", "ts", "A", "B", "nonlinearities"}
 CONTROLLER_KEYS = {"layers", "file", "csv_dir", "state_dict", "architecture", "activation", "type", "matrices",
                    "activations"}
 # which plant entries each plant type reads, and what that type is given by (for the message on the others)
-PLANT_TYPES = {"explicit": ({"type", "dynamics", "input_saturation", "saturation_form"},
+PLANT_TYPES = {"explicit": ({"type", "dynamics", "lift_products", "input_saturation", "saturation_form"},
                             "an explicit plant is x+ = plant.dynamics(x, u); write the function into plant.dynamics"),
                "backward_euler": ({"type", "ts", "A", "B", "nonlinearities"},
                                   "a backward_euler plant is given by ts, A, B and nonlinearities")}
@@ -253,7 +253,10 @@ def _dynamics(plant: dict, states: list[str], inputs: list[str]) -> PlantExpress
     dyn = _require(plant, "dynamics", "plant")
     if not isinstance(dyn, list) or len(dyn) != len(states):
         raise InputError(f"plant.dynamics: expected a list of {len(states)} expressions (one per state), got {dyn!r:.80}")
-    return parse_plant(dyn, states, inputs, "plant.dynamics")
+    whole = plant.get("lift_products", False)
+    if not isinstance(whole, bool):
+        raise InputError(f"plant.lift_products: expected true or false, got {whole!r:.40}")
+    return parse_plant(dyn, states, inputs, "plant.dynamics", lift_products=whole)
 
 
 def _explicit_loop(data: dict, name: str, states: list[str], plant: dict, ctrl_spec: dict, source: str, base: Path):

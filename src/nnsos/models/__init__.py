@@ -1,2 +1,2 @@
 """Models: activations, networks, plants and closed loops in neuron form."""
-from nnsos.models import enclosures, smooth  # noqa: F401  (register the true functions and the *_delta enclosures)
+from nnsos.models import enclosures, smooth, univariate  # noqa: F401  (register the true functions, *_delta)

@@ -21,8 +21,8 @@ from typing import NamedTuple
 from nnsos.errors import DimensionError, InputError
 from nnsos.poly.polynomial import Polynomial
 
-PLANT_FUNCTIONS = ("sin", "cos", "tanh", "exp", "sigmoid", "sqrt", "reciprocal")
-_PARAMS = {"reciprocal": {"sign", "min_abs"}, "sqrt": {"min_arg"}}
+PLANT_FUNCTIONS = ("sin", "cos", "tanh", "exp", "sigmoid", "sqrt", "reciprocal", "univariate")
+_PARAMS = {"reciprocal": {"sign", "min_abs"}, "sqrt": {"min_arg"}, "univariate": {"expr"}}
 
 
 class Interval(NamedTuple):
@@ -94,6 +94,8 @@ def lift_range(function: str, arg_range: Interval) -> Interval:
     must exclude the singular point: see :func:`proven_params`)."""
     if function in ("sin", "cos"):
         return Interval(-1.0, 1.0)
+    if function == "univariate":  # a one-variable function with nothing known about it on all of R
+        return WHOLE_LINE
     if function == "tanh":
         return _monotone(lambda a: a.tanh(), arg_range, -1.0, 1.0)
     if function == "sigmoid":
@@ -225,4 +227,6 @@ def _implied(function: str, claimed: dict, proven: dict) -> bool:
                 and 0 < claimed["min_abs"] <= proven["min_abs"])
     if function == "sqrt":
         return set(claimed) == {"min_arg"} and 0 < claimed["min_arg"] <= proven["min_arg"]
+    if function == "univariate":  # its expression; its cuts refuse a domain where it is not finite
+        return set(claimed) == {"expr"} and isinstance(claimed["expr"], str)
     return not claimed

@@ -86,12 +86,17 @@ class SmoothActivation(Activation):
     sector_cut: ClassVar[int | None] = SECTOR_CUT
     """Position of the domain sector in :meth:`cuts` (``None``: no sector cut)."""
 
+    @property
+    def smooth(self) -> SmoothFunction:
+        """The function's arb forms (the class's ``function``; an instance's own for ``univariate``)."""
+        return self.function
+
     def _ranges(self, v: Polynomial, y: Polynomial) -> list[Polynomial]:
         return []
 
     def equilibrium_values(self, v0: float) -> tuple[float, float]:
         """``(f(v0), f'(v0))``, rounded to nearest."""
-        return at_point(self.function, float(v0))
+        return at_point(self.smooth, float(v0))
 
     def shifts(self, v: Polynomial, y: Polynomial) -> tuple[Polynomial, Polynomial, float]:
         """``(d, s, f1)``: ``d = v - v0``, ``s = y - f0``, ``f1 = f'(v0)`` for the constant term ``v0`` of ``v``.
@@ -117,7 +122,7 @@ class SmoothActivation(Activation):
 
     def domain_constants(self, lo: float, hi: float, v0: float) -> DomainConstants:
         """Proven constants of the cuts over ``[lo, hi]`` (widened to hold ``v0``); chords within ``slopes``."""
-        k = domain_constants(self.function, lo, hi, v0)
+        k = domain_constants(self.smooth, lo, hi, v0)
         if self.slopes is None:
             return k
         chord = (max(k.chord[0], self.slopes[0]), min(k.chord[1], self.slopes[1]))
@@ -304,13 +309,13 @@ class _ExactGraph(SmoothActivation):
     def cuts(self, v, y, lo, hi):
         v0 = _constant(v)
         a, b = self._domain(np.array(min(lo, v0)), np.array(max(hi, v0)))
-        y_lo, y_hi = output_bounds(self.function, float(a), float(b))
+        y_lo, y_hi = output_bounds(self.smooth, float(a), float(b))
         return [(y - y_lo) * (y_hi - y)]
 
     def output_range(self, lo, hi):
         a, b = self._domain(np.asarray(lo, dtype=float), np.asarray(hi, dtype=float))
         fa, fb = self.forward(a), self.forward(b)
-        return _widened(fa, fb) if self.function.monotone > 0 else _widened(fb, fa)
+        return _widened(fa, fb) if self.smooth.monotone > 0 else _widened(fb, fa)
 
 
 @register_activation

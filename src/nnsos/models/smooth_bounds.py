@@ -92,8 +92,8 @@ def taylor(fn: SmoothFunction, x: arb, n: int) -> list[arb]:
     on ``x``, e.g. ``sqrt`` at 0)."""
     try:
         c = fn.series(arb_series([x, 1], prec=n)).coeffs()
-    except ValueError:  # arb refuses a series that does not exist (1 / X at a ball holding 0)
-        c = []
+    except (ValueError, ZeroDivisionError):  # arb refuses a series that does not exist (1 / X at a ball holding 0)
+        return [arb("inf")] * n  # unbounded, not zero: no bound is known there
     return [arb(0) if k >= len(c) else c[k] if c[k].is_finite() else arb("inf") for k in range(n)]
 
 

@@ -8,9 +8,9 @@ true ones of the READMEs in ``data/``:
 * ``pendulum-lsnc2024``: ``theta+ = theta + dt w``, ``w+ = w + dt (-beta/(m l^2) w + g/l sin(theta) + u/(m l^2))``
   (dt 0.05, m 0.15, l 0.5, beta 0.1, g 9.81, clamp +-0.75, u_eq 0);
 * ``path-tracking-lsnc2024``: ``d+ = d + dt v sin(theta)``, ``theta+ = theta + dt (v u / L - cos(theta) /
-  (r/v - sin(theta)))`` (dt 0.05, v 2, L 1, r 10, clamp +-0.5, u_eq = L / r): lifts ``sin``, ``cos`` and the
-  reciprocal of ``r/v - sin(theta)`` (its range ``[4, 6]`` is proven by :class:`~nnsos.models.plant.PlantExpressions`),
-  the quotient their product, with the relation ``sin^2 + cos^2 = 1``.
+  (r/v - sin(theta)))`` (dt 0.05, v 2, L 1, r 10, clamp +-0.5, u_eq = L / r): lifts ``sin`` and the quotient
+  ``-dt cos(theta) / (r/v - sin(theta))`` as one ``univariate`` function of ``theta`` (lifted factor by factor,
+  ``cos * 1/(5 - sin)`` made the successor map quadratic in the lifts and problem A too large or infeasible).
 
 The peer region is the published ``{x^T P x < level}`` (``lyapunov_P.csv``) inside the box.
 """
@@ -65,14 +65,14 @@ def pendulum_plant(dt: float = 0.05, m: float = 0.15, length: float = 0.5, beta:
 
 def path_tracking_plant(dt: float = 0.05, v: float = 2.0, length: float = 1.0, radius: float = 10.0
                         ) -> PlantExpressions:
-    """Path tracking in ``[d, theta, u, s, c, r]`` with ``s = sin(theta)``, ``c = cos(theta)``,
-    ``r = 1 / (radius / v - s)``."""
-    d, theta, u, s, c, r = Polynomial.variables(6)
-    lifts = [PlantLift("sin", {}, theta, "sin(theta)"), PlantLift("cos", {}, theta, "cos(theta)"),
-             PlantLift("reciprocal", {"sign": 1, "min_abs": radius / v - 1.0}, s * -1.0 + radius / v,
-                       f"1/({radius / v:g} - sin(theta))")]
-    polys = [d + s * (dt * v), theta + (u * (v / length) - c * r) * dt]
-    return PlantExpressions(polys, lifts, [s * s + c * c - 1.0], ["d", "theta"], ["u"])
+    """Path tracking in ``[d, theta, u, s, g]`` with ``s = sin(theta)`` and the quotient lifted whole,
+    ``g = -dt cos(theta) / (radius / v - sin(theta))`` (``univariate``), so that ``x+`` is affine in the lifts."""
+    d, theta, u, s, g = Polynomial.variables(5)
+    quotient = f"-{dt!r}*cos(v)/({radius / v!r} - sin(v))"
+    lifts = [PlantLift("sin", {}, theta, "sin(theta)"),
+             PlantLift("univariate", {"expr": quotient}, theta, quotient.replace("(v)", "(theta)"))]
+    polys = [d + s * (dt * v), theta + u * (dt * v / length) + g]
+    return PlantExpressions(polys, lifts, [], ["d", "theta"], ["u"])
 
 
 def controller(bench: Benchmark) -> FeedForward:
