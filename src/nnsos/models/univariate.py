@@ -77,6 +77,7 @@ def evaluate(node: ast.expr, v: Any, backend: str) -> Any:
     """The expression's value at ``v`` (an array, an arb ball or an arb series) with the backend's functions."""
     funcs = BACKENDS[backend]
     if isinstance(node, ast.Constant):
+        assert isinstance(node.value, (int, float))  # the whitelist of parse_univariate
         return float(node.value)
     if isinstance(node, ast.Name):
         return v
@@ -89,7 +90,7 @@ def evaluate(node: ast.expr, v: Any, backend: str) -> Any:
     assert isinstance(node, ast.BinOp)
     left = evaluate(node.left, v, backend)
     if isinstance(node.op, ast.Pow):
-        assert isinstance(node.right, ast.Constant)
+        assert isinstance(node.right, ast.Constant) and isinstance(node.right.value, int)
         out = 1.0 + 0.0 * left
         for _ in range(int(node.right.value)):
             out = out * left
