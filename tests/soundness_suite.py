@@ -370,7 +370,8 @@ def quotient_gas() -> tuple[Problem, str]:
     lifts = [PlantLift("sin", {}, x, "sin(x)"), PlantLift("reciprocal", {"sign": 1, "min_abs": 2.0}, 3.0 + s, "1/(3 + sin(x))")]
     ctrl = FeedForward([Layer.build("out", [[0.0]])])
     loop = feedforward_loop([x * r + 0.0 * u], ctrl, ["x"], lifts=lifts, name="quotient_gas")
-    return _problem("quotient_gas", loop, 0.5, _box(2)), "GAS"
+    # a quadratic V for the two-step methods: with the default quartic one, reduced takes 210 s (degree 4 in 3 lifts)
+    return _problem("quotient_gas", loop, 0.5, _box(2), local={"lyapunov_degree": 2}), "GAS"
 
 
 LOOPS: dict[str, Callable[[], tuple[Problem, str]]] = {f.__name__: f for f in (

@@ -14,7 +14,8 @@ with ``lambda_i >= 0`` and ``c_k = (1 - 1e-3) hi_k^2 / gamma`` fixed (the box ``
 is symmetric about the equilibrium). The search (margin ``1e-6 ||x||^2``, ``gamma = 1``, so the box sets the scale
 of ``P``) minimises ``trace(W P)``: ``W = diag(hi^2)`` first, then ``W = P_prev^{-1}`` (a majorisation of
 ``log det P``, so each step enlarges the ellipse); the certificate is the same ellipse with the theorem's margin,
-``V = (1 + 1e-3) x^T P x / 1e-6`` on ``gamma = 1e6``, its multipliers found by a feasibility solve.
+``V = (1 + 1e-3) x^T P x / 1e-6`` on ``gamma = 1e6`` (margin ``1e-2`` or ``5e-2`` where the solver stalls),
+its multipliers found by a feasibility solve.
 
 **Theorem.** For a state ``x`` of ``E = {V <= gamma}``, ``E`` lies in the box (second identity), so the true lifted
 point satisfies every constraint used, and the first identity gives ``V(x+) <= V(x) - ||x||^2``: ``E`` is
@@ -41,10 +42,11 @@ from nnsos.sos.program import SOSProgram
 
 BOX_SHRINK = 1.0 - 1e-3
 """``c_k = BOX_SHRINK hi_k^2``: the box identity's constant Gram entry ``(1 - BOX_SHRINK) hi_k^2`` stays positive."""
-MARGIN = 1e-3
-"""The certified ``V`` is ``(1 + MARGIN)`` times the (rescaled) optimum, so that its identities hold with a PSD margin."""
+MARGINS = (1e-3, 1e-2, 5e-2)
+"""The certified ``V`` is ``(1 + margin)`` times the (rescaled) optimum, so that its identities hold with a PSD
+margin: the first margin whose feasibility solve succeeds."""
 SEARCH_MARGIN = 1e-6
-"""Decrease margin of the search; the certificate is ``V = (1 + MARGIN) x^T P x / SEARCH_MARGIN`` on the level
+"""Decrease margin of the search; the certificate is ``V = (1 + margin) x^T P x / SEARCH_MARGIN`` on the level
 ``1 / SEARCH_MARGIN`` (the same ellipse, the theorem's margin ``||x||^2``)."""
 
 
@@ -186,11 +188,15 @@ def search_iqc(sets: LoopSets, opts: IQCOptions, solver: str = "clarabel", solve
         weight = np.linalg.inv(p_best)
     if p_best is not None:
         # the optimum is on the boundary (singular Gram matrices): the certificate is the slightly smaller ellipse
-        # of (1 + MARGIN) P, whose multipliers a feasibility solve finds with a PSD margin
-        p_cert, level = (1.0 + MARGIN) * p_best / SEARCH_MARGIN, 1.0 / SEARCH_MARGIN
-        prog, v = build_qc_program(sets, opts.pairs, hi, fixed_v=quadratic_form(sets, p_cert), level=level)
-        clock.built()
-        sol = clock.solved(prog.solve(solver, **(solver_options or {})))
+        # of (1 + margin) P, whose multipliers a feasibility solve finds with a PSD margin
+        level = 1.0 / SEARCH_MARGIN
+        for margin in MARGINS:  # a larger margin (a slightly smaller ellipse) when the solver stalls on the first
+            p_cert = (1.0 + margin) * p_best / SEARCH_MARGIN
+            prog, v = build_qc_program(sets, opts.pairs, hi, fixed_v=quadratic_form(sets, p_cert), level=level)
+            clock.built()
+            sol = clock.solved(prog.solve(solver, **(solver_options or {})))
+            if sol.ok:
+                break
         claim.proofs = [Proof("iqc", sol, sets)]
         claim.solver_status, claim.sizes = sol.status.value, prog.sizes()
         claim.lyapunov = claim.region = quadratic_form(sets, p_cert)
