@@ -112,6 +112,11 @@ def _key(p: Polynomial) -> bytes:
     return p.exps.tobytes() + bytes(str(p.exps.shape), "ascii")
 
 
+def _support(p: Polynomial) -> frozenset[int]:
+    """The variables ``p`` uses."""
+    return frozenset(np.flatnonzero(p.exps.any(axis=0)).tolist()) if p.nterms else frozenset()
+
+
 # ------------------------------------------------------------------------------------------- loop data
 def rebuild_sets(loop: NeuralLoop, entry: dict) -> LoopLike:
     """The sets of ``loop`` built with the options recorded in a certificate's ``loop`` entry.
@@ -207,23 +212,43 @@ class _Allowed:
         eqs = [] if base is None else list(base.h) + (list(sets.h_plus) if isinstance(sets, SuccessorSets) else [])
         self.ineqs = [q for q in (_fit(p, nvars) for p in ineqs) if q is not None]
         self.n = base.n if base is not None else nvars
+        self.max_factors = max_factors
         self.index: dict[bytes, list[Polynomial]] = {}
-        for k in range(1, max_factors + 1):
-            for combo in combinations(range(len(self.ineqs)), k):
-                prod = Polynomial.constant(nvars, 1.0)
-                for i in combo:
-                    prod = prod * self.ineqs[i]
-                self.index.setdefault(_key(prod), []).append(prod)
-        self.products = {key: list(polys) for key, polys in self.index.items()}  # inequalities only: >= 0
+        for q in self.ineqs:
+            self.index.setdefault(_key(q), []).append(q)
+        self.support = [_support(q) for q in self.ineqs]
+        self.products: dict[bytes, list[Polynomial]] = {}  # inequalities and their products only: >= 0
         self.eqs = [q for q in (_fit(p, nvars) for p in eqs) if q is not None]
         for p in self.eqs:
             self.index.setdefault(_key(p), []).append(p)
         self.region = None if region is None else [q for q in (_fit(p, nvars) for p in region) if q is not None]
         self.claimed = None if claimed is None else [q for q in (_fit(p, nvars) for p in claimed) if q is not None]
 
+    def _products_like(self, p: Polynomial) -> list[Polynomial]:
+        """The products of 1 to ``max_factors`` of the loop's inequalities with the monomials of ``p``, built on
+        demand (all products up front are millions on a 64-neuron loop): only factors whose variables are among
+        ``p``'s, of total degree ``deg p``, together using all of ``p``'s variables, are multiplied out."""
+        key = _key(p)
+        if key not in self.products:
+            supp = _support(p)
+            cand = [i for i, s in enumerate(self.support) if s <= supp]
+            found = []
+            for k in range(1, self.max_factors + 1):
+                for combo in combinations(cand, k):
+                    if (sum(self.ineqs[i].degree for i in combo) != p.degree
+                            or frozenset().union(*(self.support[i] for i in combo)) != supp):
+                        continue
+                    prod = Polynomial.constant(self.nvars, 1.0)
+                    for i in combo:
+                        prod = prod * self.ineqs[i]
+                    if _key(prod) == key:
+                        found.append(prod)
+            self.products[key] = found
+        return self.products[key]
+
     def is_inequality_product(self, p: Polynomial) -> bool:
         """``p`` is a product of 1 to ``max_factors`` of the loop's inequalities (so ``p >= 0`` on its set)."""
-        return any(difference(p, c)[1] for c in self.products.get(_key(p), []))
+        return p.nterms > 0 and any(difference(p, c)[1] for c in self._products_like(p))
 
     def term_problem(self, node: dict) -> str:
         """``""`` when a subtracted term of an identity is non-negative on the set the identity is about, by its
@@ -285,7 +310,7 @@ class _Allowed:
 
     def why_not(self, p: Polynomial) -> str:
         """``""`` when ``p`` is allowed, else what it is not."""
-        if any(difference(p, c)[1] for c in self.index.get(_key(p), [])):
+        if any(difference(p, c)[1] for c in self.index.get(_key(p), [])) or self.is_inequality_product(p):
             return ""
         if self.region is None or self.claimed is None:
             return "" if self.n == 0 or p.nterms == 0 or not np.any(p.exps[:, self.n:]) else "a polynomial of the lifting variables"

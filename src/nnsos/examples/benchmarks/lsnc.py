@@ -98,11 +98,10 @@ def _problem(name: str, bench: Benchmark, expressions: PlantExpressions, bounds_
 
 
 def pendulum_problem() -> Problem:
-    """Algorithm 1 on the pendulum of ``pendulum-lsnc2024``, started from the peer's ``P`` scaled to level 1 (the
-    default start, ``P - A^T P A = I``, certified 0.14 of the peer's area: a thin ellipse across the peer's)."""
+    """Algorithm 1 on the pendulum of ``pendulum-lsnc2024`` from the paper's start ``P - A^T P A = I`` (started from
+    the peer's ``P`` scaled to level 1, problem A is infeasible down to alpha = 6e-6)."""
     return _problem("pendulum_lsnc", PENDULUM, pendulum_plant(), np.array([6.0, 12.0]), rel_tol=0.01,
-                    ls_tol=0.01, time_budget_s=480.0, initial_P=PENDULUM.peer_P() / PENDULUM.level,
-                    delta_alpha=0.25)
+                    ls_tol=0.01, time_budget_s=480.0)
 
 
 def path_tracking_problem() -> Problem:
