@@ -202,7 +202,7 @@ def search_iqc(sets: LoopSets, opts: IQCOptions, solver: str = "clarabel", solve
         claim.lyapunov = claim.region = quadratic_form(sets, p_cert)
         claim.region_level = level
         area = float(np.pi / np.sqrt(np.linalg.det(p_cert / level))) if sets.n == 2 else None
-        claim.extra["iqc"] = {"P": p_cert.tolist(), "ellipse_area": area, "constraints": len(quadratic_constraints(
+        claim.extra["iqc"] = {"P": (p_cert / level).tolist(), "ellipse": "x^T P x <= 1", "ellipse_area": area, "constraints": len(quadratic_constraints(
             sets, opts.pairs)), "half_widths": hi.tolist()}
         claim.summary = f"quadratic-constraint ellipsoid ({opts.logdet_steps} log-det steps)"
     claim.timing = clock.timing()
