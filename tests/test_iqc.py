@@ -71,5 +71,10 @@ def test_algorithm1_starts_on_a_kink():
     unstable = build_loop_sets(_one_neuron(ReLU(), 0.8))
     p, why = quadratic_lyapunov_P(unstable)
     assert p is None and "no common quadratic" in why
-    sq, why = initial_sigma_q(unstable)
+    sq, why = initial_sigma_q(unstable)  # only the averaged slope 0.9 is left as a start: problem A decides
+    assert sq is not None and "no common quadratic" in why and "averaged" in why
+    problem = dataclasses.replace(problem, loop=unstable.loop)
+    assert run_method(problem, "sequential").verdict == "not_certified"
+    # slopes 0.5 and 1.6 (average 1.05): no start at all
+    sq, why = initial_sigma_q(build_loop_sets(_one_neuron(ReLU(), 1.1)))
     assert sq is None and "no initial solution" in why

@@ -135,7 +135,7 @@ def test_cli_exits_2_with_one_line_naming_the_entry(tmp_path, path, value, entry
 def test_every_setting_of_a_file_is_applied():
     """Each key the loader accepts reaches the options the method runs with (non-default values, read back)."""
     flat = {"lyapunov_degree": 2, "products": "all", "samples": 500, "steps": 7, "seed": 3, "multiplier_degree": 6,
-            "sublevel": "bisection", "bisection_steps": 11, "max_factors": 1}
+            "sublevel": "bisection", "bisection_steps": 11, "max_factors": 1, "bounds_box": [[-1.5, 1.5], [-1, 1]]}
     seq = {"alpha0": 0.05, "delta_alpha": 0.5, "rel_tol": 0.01, "max_iter": 4, "time_budget_s": 60, "lyapunov_degree": 4,
            "sigma_q": "quartic", "eq_degree": 2, "workers": 1, "grow": True, "families": list(FAMILIES + ("g_pairs",)),
            "pairs_keep": 5, "ls_tol": 0.02, "initial_P": [[2.0, 0.5], [0.5, 1.0]], "bounds_box": [[-1, 1], [-0.5, 0.5]],

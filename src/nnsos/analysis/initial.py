@@ -51,30 +51,35 @@ def initial_sigma_q(sets: LoopSets, p: np.ndarray | None = None, solver: str = "
                     ) -> tuple[Polynomial | None, str]:
     """``x^T P x`` with ``P - A_lin^T P A_lin = I``, or the given ``P``; ``None`` with a reason when there is none.
 
-    When the linearisation is undefined (kinks at the equilibrium), ``P`` is a common quadratic
-    Lyapunov function of the loop near 0 (:func:`~nnsos.analysis.iqc.quadratic_lyapunov_P` on the cuts of a small
-    box: every local activation pattern of the kinks, the smooth functions' slopes at 0), and a given ``P`` must
-    be one. A given ``P`` that is not symmetric with ``P - A_lin^T P A_lin`` positive definite (the Algorithm's
-    ENSURE clause), or in the kinked case not such a common Lyapunov function, is an
-    :class:`~nnsos.errors.InputError`."""
+    With kinks at the equilibrium the linearisation is undefined. When the successor map is affine in the lifts,
+    ``P`` is then a common quadratic Lyapunov function of the loop near 0
+    (:func:`~nnsos.analysis.iqc.quadratic_lyapunov_P` on the cuts of a small box: every local activation pattern
+    of the kinks, the smooth functions' slopes at 0), and a given ``P`` must be one. Where none is found, or the
+    successor map is not affine, the start is that of the linearisation with the kinks' averaged slopes when it is
+    Schur: only a start (problem A at ``alpha_0`` decides, and the certificate is checked as always). A given ``P``
+    that is not symmetric with ``P - A_lin^T P A_lin`` positive definite (the Algorithm's ENSURE clause), or in the
+    kinked case not such a common Lyapunov function, is an :class:`~nnsos.errors.InputError`."""
     a = sets.loop.linearization()
     rho = float(max(abs(np.linalg.eigvals(a)))) if a.size else 0.0
-    kinks = kinks_at_equilibrium(sets.loop)
-    if kinks:
+    kinks, note = kinks_at_equilibrium(sets.loop), ""
+    if kinks and max((q.degree for q in sets.xplus), default=1) <= 1:
         why = f"{len(kinks)} neurons with kinks at the equilibrium (linearisation undefined)"
         near = _near_zero(sets)
         if p is None:
             p, found = quadratic_lyapunov_P(near, solver)
-            if p is None:
+            if p is not None:
+                return quadratic_form(sets, p), f"{why}; {found}"
+            if rho >= 1.0 - 1e-9:
                 return None, f"{why}; {found}: no initial solution"
-            return quadratic_form(sets, p), f"{why}; {found}"
-        p = np.asarray(p, dtype=float)
-        if p.shape != a.shape or not np.allclose(p, p.T) or not check_quadratic_P(near, 0.5 * (p + p.T), solver):
-            raise InputError(f"initial_P: {why}, so it must be a symmetric {a.shape[0]}x{a.shape[0]} common quadratic "
-                             "Lyapunov function of the loop's quadratic constraints near 0; this one is not")
-        return quadratic_form(sets, 0.5 * (p + p.T)), f"{why}; initial_P is a common quadratic Lyapunov function near 0"
-    if rho >= 1.0 - 1e-9:  # without kinks the loop near 0 is its linearisation: no quadratic V exists
-        return None, f"the linearisation at the origin has spectral radius {rho:.10g} >= 1: no initial solution"
+            note = f"{why}; {found}, so the start is the averaged linearisation's (problem A decides); "
+        else:
+            p = np.asarray(p, dtype=float)
+            if p.shape != a.shape or not np.allclose(p, p.T) or not check_quadratic_P(near, 0.5 * (p + p.T), solver):
+                raise InputError(f"initial_P: {why}, so it must be a symmetric {a.shape[0]}x{a.shape[0]} common "
+                                 "quadratic Lyapunov function of the loop's quadratic constraints near 0; this one is not")
+            return quadratic_form(sets, 0.5 * (p + p.T)), f"{why}; initial_P is a common quadratic Lyapunov function near 0"
+    if rho >= 1.0 - 1e-9:  # (without kinks the loop near 0 is its linearisation: no quadratic V exists)
+        return None, f"{note}the linearisation at the origin has spectral radius {rho:.10g} >= 1: no initial solution"
     if p is None:
         p = la.solve_discrete_lyapunov(a.T, np.eye(a.shape[0]))
     else:
@@ -84,7 +89,7 @@ def initial_sigma_q(sets: LoopSets, p: np.ndarray | None = None, solver: str = "
         if not margin > 0:
             raise InputError(f"initial_P must be a symmetric {a.shape[0]}x{a.shape[0]} matrix with P - A_lin^T P A_lin "
                              f"positive definite (smallest eigenvalue {margin:.3g})")
-    return quadratic_form(sets, 0.5 * (p + p.T)), f"A_lin spectral radius {rho:.4g}"
+    return quadratic_form(sets, 0.5 * (p + p.T)), f"{note}A_lin spectral radius {rho:.4g}"
 
 
 def inscribed_lyapunov_P(a_lin: np.ndarray, halfspaces: np.ndarray, margin: float = 1e-3) -> np.ndarray:

@@ -175,8 +175,9 @@ class SequentialOptions(SimulationCheck):
         None, description="n x n P replacing the paper's P - A_lin^T P A_lin = I; must satisfy the ENSURE "
                           "clause P - A_lin^T P A_lin > 0", json_schema_extra={"file": "matrix"})
     bounds_box: Box | None = Field(
-        None, description="box of states: each ReLU that may switch there gets its chord (interval bounds), and "
-                          "problems A and B prove the region inside the box (only this method may use such cuts)",
+        None, description="box of states: each ReLU that may switch there gets its chord and each smooth function "
+                          "its local sector and Taylor cuts (interval bounds), and problems A and B prove the region "
+                          "inside the box",
         json_schema_extra={"file": "box"})
     box: Box | None = _from_entry("analysis.box", BOX_TEXT, default=None)
     reductions: Reductions = _from_entry("analysis.reductions", REDUCTIONS_TEXT, default_factory=Reductions)
