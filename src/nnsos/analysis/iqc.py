@@ -11,10 +11,10 @@ slopes over the box of the cuts, and the ReLU complementarity ``y (y - v) = 0``;
     (x_k - lo_k)(hi_k - x_k) - c_k (gamma - V)                       SOS in x, for every state k
 
 with ``lambda_i >= 0`` and ``c_k = (1 - 1e-3) hi_k^2 / gamma`` fixed (the box ``[lo, hi] = [-hi, hi]`` of the cuts
-is symmetric about the equilibrium). The search (margin ``1e-6 ||x||^2``, ``gamma = 1``, so the box sets the scale
+is symmetric about the equilibrium). The search (margin ``1e-3 ||x||^2``, ``gamma = 1``, so the box sets the scale
 of ``P``) minimises ``trace(W P)``: ``W = diag(hi^2)`` first, then ``W = P_prev^{-1}`` (a majorisation of
 ``log det P``, so each step enlarges the ellipse); the certificate is the same ellipse with the theorem's margin,
-``V = (1 + 1e-3) x^T P x / 1e-6`` on ``gamma = 1e6`` (margin ``1e-2`` or ``5e-2`` where the solver stalls),
+``V = (1 + 1e-3) x^T P x / 1e-3`` on ``gamma = 1e3`` (margin ``1e-2`` or ``5e-2`` where that does not check),
 its multipliers found by a feasibility solve.
 
 **Theorem.** For a state ``x`` of ``E = {V <= gamma}``, ``E`` lies in the box (second identity), so the true lifted
@@ -44,9 +44,10 @@ BOX_SHRINK = 1.0 - 1e-3
 """``c_k = BOX_SHRINK hi_k^2``: the box identity's constant Gram entry ``(1 - BOX_SHRINK) hi_k^2`` stays positive."""
 MARGINS = (1e-3, 1e-2, 5e-2)
 """The certified ``V`` is ``(1 + margin)`` times the (rescaled) optimum, so that its identities hold with a PSD
-margin: the first margin whose feasibility solve succeeds."""
-SEARCH_MARGIN = 1e-6
-"""Decrease margin of the search; the certificate is ``V = (1 + margin) x^T P x / SEARCH_MARGIN`` on the level
+margin: the first margin whose feasibility solve passes the certificate check."""
+SEARCH_MARGIN = 1e-3
+"""Decrease margin of the search (small, so that the box and not the margin sets the scale of ``P``; with ``1e-6``
+the rescaled certificate of the 64-neuron pendulum was too badly scaled to check); the certificate is ``V = (1 + margin) x^T P x / SEARCH_MARGIN`` on the level
 ``1 / SEARCH_MARGIN`` (the same ellipse, the theorem's margin ``||x||^2``)."""
 
 
@@ -190,14 +191,17 @@ def search_iqc(sets: LoopSets, opts: IQCOptions, solver: str = "clarabel", solve
         # the optimum is on the boundary (singular Gram matrices): the certificate is the slightly smaller ellipse
         # of (1 + margin) P, whose multipliers a feasibility solve finds with a PSD margin
         level = 1.0 / SEARCH_MARGIN
-        for margin in MARGINS:  # a larger margin (a slightly smaller ellipse) when the solver stalls on the first
+        for margin in MARGINS:  # a larger margin (a slightly smaller ellipse) when the first does not check
             p_cert = (1.0 + margin) * p_best / SEARCH_MARGIN
             prog, v = build_qc_program(sets, opts.pairs, hi, fixed_v=quadratic_form(sets, p_cert), level=level)
             clock.built()
             sol = clock.solved(prog.solve(solver, **(solver_options or {})))
-            if sol.ok:
+            proof = Proof("iqc", sol, sets)
+            report = proof.checked()
+            clock.checked()
+            if report is not None and report.sound:
                 break
-        claim.proofs = [Proof("iqc", sol, sets)]
+        claim.proofs = [proof]
         claim.solver_status, claim.sizes = sol.status.value, prog.sizes()
         claim.lyapunov = claim.region = quadratic_form(sets, p_cert)
         claim.region_level = level

@@ -31,12 +31,12 @@ ACTIVATIONS: dict[str, str | dict] = {"tanh32": "tanh", "relu32": "relu",
                                       "leaky_relu32": {"name": "leaky_relu", "slope": LEAKY_SLOPE}}
 BOX = (np.array([-5.0, -9.0]), np.array([5.0, 9.0]))
 """The README's box, where the true loop converges: areas and figures."""
-BOUNDS_BOX = (np.array([-1.0, -2.4]), np.array([1.0, 2.4]))
+BOUNDS_BOX = (np.array([-1.25, -3.0]), np.array([1.25, 3.0]))
 """Box of the cuts (true tanh and sin) for Algorithm 1 and the iqc ellipse; both prove their region inside it.
 
-It is 0.4 times ``[-2.5, 2.5] x [-6, 6]``: over that box (and over 0.6 times it) the local sectors of the 64
-tanh neurons and of sin are too wide for any quadratic-constraint ellipse (iqc infeasible); at 0.4 iqc certifies
-an ellipse of area about 7.5 (at 0.3, 0.42, 0.45 and 0.5 its final feasibility solve ends in a numerical error)."""
+It is 0.5 times ``[-2.5, 2.5] x [-6, 6]``: over that box and 0.6 times it the local sectors of the 64 tanh neurons
+and of sin are too wide for any quadratic-constraint ellipse (iqc infeasible); at 0.5 iqc certifies an ellipse of
+area 11.6 (measured; 7.5 at 0.4)."""
 
 
 def plant() -> PlantExpressions:
