@@ -74,10 +74,12 @@ def initial_sigma_q(sets: LoopSets, p: np.ndarray | None = None, solver: str = "
             note = f"{why}; {found}, so the start is the averaged linearisation's (problem A decides); "
         else:
             p = np.asarray(p, dtype=float)
-            if p.shape != a.shape or not np.allclose(p, p.T) or not check_quadratic_P(near, 0.5 * (p + p.T), solver):
+            sym = 0.5 * (p + p.T) if p.ndim == 2 and p.shape[0] == p.shape[1] else p
+            if p.shape != a.shape or not np.allclose(p, p.T) or not check_quadratic_P(near, sym, solver):
                 raise InputError(f"initial_P: {why}, so it must be a symmetric {a.shape[0]}x{a.shape[0]} common "
-                                 "quadratic Lyapunov function of the loop's quadratic constraints near 0; this one is not")
-            return quadratic_form(sets, 0.5 * (p + p.T)), f"{why}; initial_P is a common quadratic Lyapunov function near 0"
+                                 "quadratic Lyapunov function of the loop's quadratic constraints near 0; this one is "
+                                 "not")
+            return quadratic_form(sets, sym), f"{why}; initial_P is a common quadratic Lyapunov function near 0"
     if rho >= 1.0 - 1e-9:  # (without kinks the loop near 0 is its linearisation: no quadratic V exists)
         return None, f"{note}the linearisation at the origin has spectral radius {rho:.10g} >= 1: no initial solution"
     if p is None:

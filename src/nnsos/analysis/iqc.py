@@ -47,8 +47,9 @@ MARGINS = (1e-3, 1e-2, 5e-2)
 margin: the first margin whose feasibility solve passes the certificate check."""
 SEARCH_MARGIN = 1e-3
 """Decrease margin of the search (small, so that the box and not the margin sets the scale of ``P``; with ``1e-6``
-the rescaled certificate of the 64-neuron pendulum was too badly scaled to check); the certificate is ``V = (1 + margin) x^T P x / SEARCH_MARGIN`` on the level
-``1 / SEARCH_MARGIN`` (the same ellipse, the theorem's margin ``||x||^2``)."""
+the rescaled certificate of the 64-neuron pendulum was too badly scaled to check). The certificate is
+``V = (1 + margin) x^T P x / SEARCH_MARGIN`` on the level ``1 / SEARCH_MARGIN``: the same ellipse, with the
+theorem's margin ``||x||^2``."""
 
 
 def _form(p: Polynomial, degree: int) -> bool:
@@ -163,7 +164,7 @@ def _p_of(v: Polynomial, n: int) -> np.ndarray:
 def search_iqc(sets: LoopSets, opts: IQCOptions, solver: str = "clarabel", solver_options: dict | None = None,
                progress: ProgressFn | None = None) -> Claim:
     """The largest invariant ellipsoid certified by quadratic constraints (module docstring): claim LAS of
-    ``{V <= 1}``, proof ``iqc`` (identities ``decrease`` and ``in_box_<state>``)."""
+    ``{V <= gamma}``, proof ``iqc`` (identities ``decrease`` and ``in_box_<state>``; ``V_given`` pins ``V``)."""
     claim = Claim("iqc", "LAS", sets, lyapunov_block=("iqc", "V"))
     try:
         hi = _symmetric_half_widths(sets)
@@ -206,8 +207,8 @@ def search_iqc(sets: LoopSets, opts: IQCOptions, solver: str = "clarabel", solve
         claim.lyapunov = claim.region = quadratic_form(sets, p_cert)
         claim.region_level = level
         area = float(np.pi / np.sqrt(np.linalg.det(p_cert / level))) if sets.n == 2 else None
-        claim.extra["iqc"] = {"P": (p_cert / level).tolist(), "ellipse": "x^T P x <= 1", "ellipse_area": area, "constraints": len(quadratic_constraints(
-            sets, opts.pairs)), "half_widths": hi.tolist()}
+        claim.extra["iqc"] = {"P": (p_cert / level).tolist(), "ellipse": "x^T P x <= 1", "ellipse_area": area,
+                              "constraints": len(quadratic_constraints(sets, opts.pairs)), "half_widths": hi.tolist()}
         claim.summary = f"quadratic-constraint ellipsoid ({opts.logdet_steps} log-det steps)"
     claim.timing = clock.timing()
     return claim

@@ -135,7 +135,8 @@ class Univariate(SmoothActivation):
 
     def forward(self, v):
         with np.errstate(all="ignore"):
-            return np.asarray(evaluate(self._tree, np.asarray(v, dtype=float), "numpy"), dtype=float) + 0.0 * np.asarray(v)
+            v = np.asarray(v, dtype=float)
+            return np.asarray(evaluate(self._tree, v, "numpy"), dtype=float) + 0.0 * v  # constants broadcast
 
     def derivative(self, v):
         v = np.asarray(v, dtype=float)
