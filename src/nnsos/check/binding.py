@@ -226,14 +226,15 @@ class _Allowed:
 
     def _products_like(self, p: Polynomial) -> list[Polynomial]:
         """The products of 1 to ``max_factors`` of the loop's inequalities with the monomials of ``p``, built on
-        demand (all products up front are millions on a 64-neuron loop): only factors whose variables are among
-        ``p``'s, of total degree ``deg p``, together using all of ``p``'s variables, are multiplied out."""
+        demand (all products up front are millions on a 64-neuron loop): only non-constant factors whose variables
+        are among ``p``'s, of total degree ``deg p`` (a product's degree is the sum of its factors'), together using
+        all of ``p``'s variables, are multiplied out."""
         key = _key(p)
         if key not in self.products:
             supp = _support(p)
-            cand = [i for i, s in enumerate(self.support) if s <= supp]
+            cand = [i for i, s in enumerate(self.support) if s <= supp and 1 <= self.ineqs[i].degree <= p.degree]
             found = []
-            for k in range(1, self.max_factors + 1):
+            for k in range(1, min(self.max_factors, p.degree) + 1):  # k factors of degree >= 1: degree >= k
                 for combo in combinations(cand, k):
                     if (sum(self.ineqs[i].degree for i in combo) != p.degree
                             or frozenset().union(*(self.support[i] for i in combo)) != supp):
