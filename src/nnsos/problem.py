@@ -105,7 +105,7 @@ def run_method(problem: Problem, method: str | None = None, solver: str = "clara
     solver_options = {**reductions.solver_kwargs(), **(solver_options or {})}
     opts = problem.settings.for_method(method, problem.region, problem.box)
     # cuts valid on a box of states: only a method that proves its region inside that box may use them
-    bounds_box = getattr(opts, "cuts_box", getattr(opts, "bounds_box", None)) if unit.bounded_cuts else None
+    bounds_box = opts.cuts_box if unit.bounded_cuts else None
     try:
         sets = build_loop_sets(problem.loop, eliminate=reductions.eliminate, bounds_box=bounds_box,
                                **problem.settings.model.model_dump())

@@ -107,6 +107,11 @@ class SimulationCheck(BaseModel):
     steps: int = _count(30, "steps per simulated trajectory")
     seed: int = _count(0, "seed of the sampled initial states", low=0)
 
+    @property
+    def cuts_box(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The box of the cuts valid only there (the method's ``bounds_box``; none for a method without one)."""
+        return getattr(self, "bounds_box", None)
+
     def record(self) -> dict:
         """JSON-ready values of the method's own entries (what ``result.json`` records as ``options``)."""
         return self.model_dump(mode="json", include=set(file_fields(type(self))))
