@@ -5,12 +5,12 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export OMP_NUM_THREADS := 1
 
-.PHONY: demo lint test test-slow fuzz bench clean
+.PHONY: demo docs lint test test-slow fuzz bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e ".[test,bench,torch,mosek,cluster]"
+	$(PY) -m pip install -q -e ".[test,bench,torch,mosek,cluster,onnx,control,docs]"
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -21,7 +21,11 @@ lint: $(STAMP)
 	$(VENV)/bin/lint-imports
 	$(VENV)/bin/mypy
 
-test: $(STAMP) lint
+# the documentation site (docs/, mkdocs.yml), warnings as errors
+docs: $(STAMP)
+	$(VENV)/bin/mkdocs build --strict --quiet --site-dir site
+
+test: $(STAMP) lint docs
 	$(PY) -m pytest -q
 
 test-slow: $(STAMP)

@@ -169,3 +169,28 @@ def test_registered_names():
 def test_invalid_parameters(spec):
     with pytest.raises(InputError, match=spec["name"]):
         make_activation(spec)
+
+
+@pytest.mark.parametrize("sat_lo, sat_hi, v0, lo, hi", [(-1.0, 1.0, 0.0, -3.0, 2.0), (-2.0, 2.0, 0.0, -1.0, 1.0),
+                                                       (-1.0, 3.0, 0.5, -4.0, 7.0), (-0.1, 0.3, 0.0, -0.1, 10.0)])
+def test_saturation_sector_cut_holds_on_the_interval_and_is_pinched(sat_lo, sat_hi, v0, lo, hi):
+    """The cut ``(s - k d)(d - s) >= 0`` holds for the true saturation on ``[lo, hi]`` (dense points, both ends, the
+    saturation's corners) and is tight: at the interval end where the chord slope from ``v0`` is smallest, a
+    slightly smaller output violates it."""
+    act = Saturation(sat_lo, sat_hi)
+    zv = Polynomial.variables(2)
+    (cut,) = act.cuts(zv[0] + v0, zv[1] + v0, lo, hi)
+    v = np.concatenate([np.linspace(lo, hi, 20001), [lo, hi, sat_lo, sat_hi, v0]]) - v0
+    vals = cut(np.column_stack([v, act.forward(v + v0) - v0]))
+    assert np.all(vals >= -1e-12)  # the expanded product cancels to 0 on the linear part, up to rounding
+    slopes = [(act.forward(np.array(e)) - v0) / (e - v0) for e in (lo, hi) if e != v0]
+    end = (lo, hi)[int(np.argmin(slopes))]
+    k = min(min(slopes), 0.99)
+    y_low = v0 + k * (end - v0) - 1e-6 * np.sign(end - v0)
+    assert cut(np.array([end - v0, y_low - v0])) < 0
+
+
+def test_saturation_cut_needs_an_equilibrium_in_the_linear_part():
+    zv = Polynomial.variables(2)
+    assert Saturation(-1.0, 1.0).cuts(zv[0] + 1.0, zv[1] + 1.0, -2.0, 2.0) == []  # at the corner
+    assert Saturation(-1.0, 1.0).cuts(zv[0] + 0.2, zv[1], -2.0, 2.0) == []  # y0 != v0: not this graph's point

@@ -56,12 +56,19 @@ def _set_max_memory(value: Optional[str]) -> None:
         os.environ[ENV_VAR] = str(parse_bytes(value, "--max-memory"))
 
 
-def _run(problem, method: Optional[str], solver: str, out: Optional[Path], time_limit: Optional[float]) -> None:
-    from nnsos.analysis.claim import size_line
-    from nnsos.problem import run_problem
-    from nnsos.report.writer import write_outputs
+def _progress_mode(quiet: bool, log_json: bool) -> str:
+    """``--quiet`` / ``--log-json`` as a mode of :func:`nnsos.report.progress.progress_sink`."""
+    if quiet and log_json:
+        raise NNSOSError("--quiet and --log-json exclude each other; give at most one")
+    return "quiet" if quiet else ("json" if log_json else "live")
 
+
+def _run(problem, method: Optional[str], solver: str, out: Optional[Path], time_limit: Optional[float],
+         mode: str) -> None:
+    """Verify a problem through the Python API (:func:`nnsos.api.verify`), save it, print the summary."""
+    from nnsos.api import verify
     from nnsos.problem import METHODS
+    from nnsos.report.progress import json_line, progress_sink
     from nnsos.solvers.base import get_backend
 
     out = out or Path("results") / problem.name
@@ -69,42 +76,49 @@ def _run(problem, method: Optional[str], solver: str, out: Optional[Path], time_
     if method not in METHODS:
         raise NNSOSError(f"unknown method {method!r}; choose one of: {', '.join(METHODS)}")
     get_backend(solver)
-    console.print(f"[bold]nnsos[/bold] {problem.name}: method [cyan]{method}[/cyan], solver [cyan]{solver}[/cyan]")
+    details = Console(stderr=True, quiet=mode == "quiet")
+    details.print(f"[bold]nnsos[/bold] {problem.name}: method [cyan]{method}[/cyan], solver [cyan]{solver}[/cyan]")
     t0 = time.perf_counter()
-    opts = {"time_limit": time_limit} if time_limit else None
-    result = run_problem(problem, method, solver, opts, progress=lambda line: console.print(f"  [dim]{line}[/dim]"))
-    write_outputs(result, problem, out)
+    with progress_sink(mode, console) as progress:
+        result = verify(problem, method, solver=solver, time_limit=time_limit, progress=progress)
+    path = result.save(out)
     colour = "green" if result.certified else "yellow"
-    console.print(f"verdict [bold {colour}]{result.verdict}[/bold {colour}]: {result.reason}")
-    chk = result.checks
-    console.print(f"  sdp {size_line(result.sdp)}, solver_status {result.solver_status}")
-    console.print(f"  residual_max {chk.get('residual_max')}  gram_min_eig {chk.get('gram_min_eig')}  "
-                  f"sound {chk.get('sound')}  simulation_violations {chk.get('simulation_violations')}")
-    console.print("  timing " + ", ".join(f"{k} {v:.3f}s" for k, v in result.timing.items()))
-    console.print(f"  wrote {out / 'result.json'}, {out / 'report.md'} ({time.perf_counter() - t0:.2f}s)")
+    console.print(f"verdict [bold {colour}]{result.verdict}[/bold {colour}]: {result.reason}", soft_wrap=True)
+    for line in result.summary()[1:]:
+        details.print(f"  {line}")
+    details.print(f"  wrote {path}, {out / 'report.md'} ({time.perf_counter() - t0:.2f}s)")
+    if mode == "json":
+        json_line({"event": "result", "problem": problem.name, "method": result.analysis.method,
+                   "verdict": result.verdict, "reason": result.reason, "certified": result.certified,
+                   "result_file": str(path)})
     raise typer.Exit(0 if result.certified else 1)
 
 
-METHOD = typer.Option(None, help="global | local | local-sdp-only | reduced | sequential")
+METHOD = typer.Option(None, help="global | local | local-sdp-only | reduced | sequential | iqc")
 SOLVER = typer.Option("clarabel", help="clarabel | scs | cvxopt | mosek")
 OUT = typer.Option(None, help="output folder (default results/<name>/)")
 TIME_LIMIT = typer.Option(None, help="solver time limit per SDP, seconds")
 MAX_MEMORY = typer.Option(None, help="memory limit of one SDP, e.g. 8G (default: half the available memory); "
                           "larger programs end not_certified before they are built")
 DEBUG = typer.Option(False, help="show tracebacks")
+QUIET = typer.Option(False, "--quiet", help="no progress and no summary: only the verdict line (stderr)")
+LOG_JSON = typer.Option(False, "--log-json", help="progress as JSON lines on stdout, then one line "
+                        '{"event": "result", "verdict", "reason", "result_file", ...}; human text stays on stderr')
 
 
 @app.command()
 @_reported
 def verify(problem_file: Path = typer.Argument(..., help="problem YAML file"), method: Optional[str] = METHOD,
            solver: str = SOLVER, out: Optional[Path] = OUT, time_limit: Optional[float] = TIME_LIMIT,
-           max_memory: Optional[str] = MAX_MEMORY, debug: bool = DEBUG) -> None:
+           max_memory: Optional[str] = MAX_MEMORY, quiet: bool = QUIET, log_json: bool = LOG_JSON,
+           debug: bool = DEBUG) -> None:
     """Verify the closed loop described by a problem file."""
+    mode = _progress_mode(quiet, log_json)
     _set_max_memory(max_memory)
     from nnsos.io.problem_file import load_problem
 
     problem = load_problem(problem_file)
-    _run(problem, method, solver, out, time_limit)
+    _run(problem, method, solver, out, time_limit, mode)
 
 
 @app.command()
@@ -115,8 +129,9 @@ def example(name: Optional[str] = typer.Argument(None, help="example name (see -
                                                   "(e.g. pendulum_yin --variant relu32)"),
             method: Optional[str] = METHOD, solver: str = SOLVER, out: Optional[Path] = OUT,
             time_limit: Optional[float] = TIME_LIMIT, max_memory: Optional[str] = MAX_MEMORY,
-            debug: bool = DEBUG) -> None:
+            quiet: bool = QUIET, log_json: bool = LOG_JSON, debug: bool = DEBUG) -> None:
     """Run a built-in example from the paper."""
+    mode = _progress_mode(quiet, log_json)
     _set_max_memory(max_memory)
     from nnsos.examples import describe, get_example
 
@@ -124,7 +139,7 @@ def example(name: Optional[str] = typer.Argument(None, help="example name (see -
         for key, text in describe().items():
             print(f"{key:16s} {text}")
         raise typer.Exit(0)
-    _run(get_example(f"{name}_{variant}" if variant else name), method, solver, out, time_limit)
+    _run(get_example(f"{name}_{variant}" if variant else name), method, solver, out, time_limit, mode)
 
 
 @app.command()

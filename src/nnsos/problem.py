@@ -13,9 +13,10 @@ from typing import Callable
 
 import numpy as np
 
-from nnsos.analysis.claim import Claim, ProgressFn
+from nnsos.analysis.claim import Claim
 from nnsos.analysis.methods import METHODS as METHOD_UNITS
 from nnsos.analysis.options import Settings, validated
+from nnsos.analysis.progress import Progress, ProgressFn
 from nnsos.analysis.result import AnalysisResult
 from nnsos.check.pipeline import Simulation, conclude
 from nnsos.errors import InputError, ProgramTooLarge
@@ -86,7 +87,7 @@ def run_method(problem: Problem, method: str | None = None, solver: str = "clara
     solver, solver_options
         Backend name and options (the reductions' conic options are added).
     progress
-        Receives progress lines of long searches.
+        Receives the progress events of the search (:mod:`nnsos.analysis.progress`).
 
     Returns
     -------
@@ -158,7 +159,7 @@ def run_problem(problem: Problem, method: str | None = None, solver: str = "clar
         if other == (method or problem.method):
             continue
         if progress:
-            progress(f"comparison: method {other}")
+            progress(Progress("method", f"comparison: method {other}", {"method": other, "comparison": True}))
         res = run_method(problem, other, solver, solver_options, progress)
         comparison[other] = {"verdict": res.verdict, "reason": res.reason, "timing": res.timing, "sdp": res.sdp,
                              "certified_area_in_box": region_area(problem, res), "details": res.extra.get(other)}

@@ -20,15 +20,12 @@ from __future__ import annotations
 import time
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Callable
 
 from nnsos.models.semialgebraic import LoopSets, SuccessorSets
 from nnsos.poly.polynomial import Polynomial
 from nnsos.sos.certificate import CertificateReport, check_certificate
 from nnsos.sos.program import SOSProgram
 from nnsos.sos.solution import SOSSolution
-
-ProgressFn = Callable[[str], None]
 
 
 @dataclass

@@ -18,7 +18,8 @@ import numpy as np
 from nnsos.analysis.multipliers import (accumulate, free_times, identity_degree, lyapunov_basis, pair_products,
                                         sos_times)
 from nnsos.analysis.options import GlobalOptions
-from nnsos.analysis.claim import Claim, ProgressFn, Proof, SearchClock, size_line
+from nnsos.analysis.claim import Claim, Proof, SearchClock
+from nnsos.analysis.progress import Emitter, ProgressFn
 from nnsos.models.semialgebraic import LoopSets, require_unbounded
 from nnsos.poly.affine import AffinePoly
 from nnsos.poly.basis import monomial_count, monomials
@@ -58,14 +59,15 @@ def search_global(sets: LoopSets, opts: GlobalOptions, solver: str = "clarabel",
     solver, solver_options
         Backend name and options.
     progress
-        Receives one line per stage.
+        Receives the events of the build and the solve (:mod:`nnsos.analysis.progress`).
     """
     require_unbounded(sets)
+    say = Emitter(progress, method="global")
     clock = SearchClock()
+    say.building("decrease")
     prog, v = build_global_program(sets, opts)
     clock.built()
-    if progress:
-        progress(f"global: solving the decrease SDP ({size_line(prog.sizes())})")
+    say.solving("decrease", prog)
     sol = clock.solved(prog.solve(solver, **(solver_options or {})))
     claim = Claim("global", "GAS", sets, [Proof("decrease", sol, sets)], lyapunov_block=("decrease", "P"),
                   solver_status=sol.status.value, sizes=prog.sizes())

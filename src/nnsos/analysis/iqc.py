@@ -30,9 +30,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from nnsos.analysis.claim import Claim, ProgressFn, Proof, SearchClock, size_line
+from nnsos.analysis.claim import Claim, Proof, SearchClock
 from nnsos.analysis.multipliers import accumulate, free_times, pair_products, remainder_basis, sos_times
 from nnsos.analysis.options import IQCOptions
+from nnsos.analysis.progress import Emitter, ProgressFn
 from nnsos.errors import InputError
 from nnsos.models.semialgebraic import LoopSets
 from nnsos.poly.affine import AffinePoly
@@ -172,14 +173,16 @@ def search_iqc(sets: LoopSets, opts: IQCOptions, solver: str = "clarabel", solve
     except InputError as exc:
         claim.failure = str(exc)
         return claim
+    say = Emitter(progress, method="iqc")
     clock = SearchClock()
     weight, p_best = np.diag(hi ** 2), None
     for step in range(opts.logdet_steps):
+        name = f"log-det step {step + 1}/{opts.logdet_steps}"
+        say.building(name)
         prog, v = build_qc_program(sets, opts.pairs, hi, margin=SEARCH_MARGIN)
         prog.minimize(_trace_weight(prog, v, weight))
         clock.built()
-        if progress:
-            progress(f"iqc: log-det step {step + 1}/{opts.logdet_steps} ({size_line(prog.sizes())})")
+        say.solving(name, prog, logdet_step=step + 1)
         sol = clock.solved(prog.solve(solver, **(solver_options or {})))
         if not sol.ok:
             if p_best is None:
@@ -196,6 +199,7 @@ def search_iqc(sets: LoopSets, opts: IQCOptions, solver: str = "clarabel", solve
             p_cert = (1.0 + margin) * p_best / SEARCH_MARGIN
             prog, v = build_qc_program(sets, opts.pairs, hi, fixed_v=quadratic_form(sets, p_cert), level=level)
             clock.built()
+            say.solving("certificate", prog, margin=margin)
             sol = clock.solved(prog.solve(solver, **(solver_options or {})))
             proof = Proof("iqc", sol, sets)
             report = proof.checked()

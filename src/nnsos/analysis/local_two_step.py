@@ -21,7 +21,8 @@ import numpy as np
 
 from nnsos.analysis.multipliers import accumulate, free_times, identity_degree, remainder_basis, sos_times
 from nnsos.analysis.options import LocalOptions
-from nnsos.analysis.claim import Claim, ProgressFn, Proof, SearchClock, size_line
+from nnsos.analysis.progress import Emitter, ProgressFn
+from nnsos.analysis.claim import Claim, Proof, SearchClock
 from nnsos.analysis.reduced import reduced_lyapunov
 from nnsos.sos.certificate import CertificateReport, check_certificate
 from nnsos.models.semialgebraic import LoopSets, SuccessorSets, with_successor
@@ -138,13 +139,14 @@ def build_sublevel_sdp(sets: LoopSets, opts: LocalOptions, vpoly: Polynomial, ga
     return prog, None
 
 
-def _sublevel(sets: LoopSets, opts: LocalOptions, vpoly: Polynomial, solver: str, sopts: dict, clock: SearchClock
-              ) -> tuple[float | None, SOSSolution | None, CertificateReport | None, int]:
+def _sublevel(sets: LoopSets, opts: LocalOptions, vpoly: Polynomial, solver: str, sopts: dict, clock: SearchClock,
+              say: Emitter) -> tuple[float | None, SOSSolution | None, CertificateReport | None, int]:
     """Largest certified ``gamma`` (``None`` if none), its solution and check, and the number of SDPs."""
     count = 0
 
     def attempt(gamma: float, free_multiplier: bool) -> tuple[SOSSolution, CertificateReport | None]:
         nonlocal count
+        say.trying(f"sublevel set gamma {gamma:.5g}", gamma=gamma)
         prog, _ = build_sublevel_sdp(sets, opts, vpoly, gamma=gamma, free_multiplier=free_multiplier)
         clock.built()
         sol = clock.solved(prog.solve(solver, **sopts))
@@ -156,9 +158,11 @@ def _sublevel(sets: LoopSets, opts: LocalOptions, vpoly: Polynomial, solver: str
     if opts.sublevel == "fixed":
         # the maximiser sits on the boundary (singular Gram matrices, nothing to prove with), so back off
         # from it and certify a feasibility problem at a slightly smaller gamma
+        say.building("largest sublevel")
         prog, gam = build_sublevel_sdp(sets, opts, vpoly)
         assert gam is not None  # gamma=None makes gamma the program's decision variable
         clock.built()
+        say.solving("largest sublevel", prog)
         top_sol = clock.solved(prog.solve(solver, **sopts))
         count += 1
         if not top_sol.ok:
@@ -195,11 +199,12 @@ def search_local(sets: LoopSets, opts: LocalOptions, solver: str = "clarabel", s
     """
     sopts = solver_options or {}
     method = "local-sdp-only" if sdp_only else ("reduced" if reduced else "local")
+    say = Emitter(progress, method=method)
     clock = SearchClock()
+    say.building("local decrease")
     prog, v = build_local_sdp(sets, opts, reduced)
     clock.built()
-    say = progress or (lambda line: None)
-    say(f"{method}: solving the local decrease SDP ({size_line(prog.sizes())})")
+    say.solving("local decrease", prog)
     sol = clock.solved(prog.solve(solver, **sopts))
     step1 = Proof("local_sdp", sol, with_successor(sets) if reduced else sets)
     claim = Claim(method, "LAS", sets, [step1], lyapunov_block=("local_sdp", "V"), stated_region=list(opts.q),
@@ -217,8 +222,9 @@ def search_local(sets: LoopSets, opts: LocalOptions, solver: str = "clarabel", s
                             "local for the sublevel-set step")
         claim.timing = clock.timing()
         return claim
-    say(f"{method}: decrease proven; largest sublevel set of V inside Q ({opts.sublevel})")
-    gamma, sol2, rep2, n_sdp = _sublevel(sets, opts, vpoly, solver, sopts, clock)
+    say("step", f"{method}: decrease proven; largest sublevel set of V inside Q ({opts.sublevel})",
+        sublevel=opts.sublevel)
+    gamma, sol2, rep2, n_sdp = _sublevel(sets, opts, vpoly, solver, sopts, clock, say)
     v0 = float(vpoly(np.zeros(sets.nz)))
     claim.extra["sublevel"] = {"variant": opts.sublevel, "gamma": gamma, "V_at_origin": v0, "sdps": n_sdp,
                                "solver_status": sol2.status.value if sol2 else None,

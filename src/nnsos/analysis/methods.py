@@ -24,10 +24,11 @@ from dataclasses import dataclass
 from functools import partial
 from typing import Any, Callable
 
-from nnsos.analysis.claim import Claim, ProgressFn
+from nnsos.analysis.claim import Claim
 from nnsos.analysis.global_stability import search_global
 from nnsos.analysis.iqc import search_iqc
 from nnsos.analysis.local_two_step import search_local
+from nnsos.analysis.progress import ProgressFn
 from nnsos.analysis.sequential import search_sequential
 from nnsos.models.semialgebraic import LoopSets
 

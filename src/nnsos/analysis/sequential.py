@@ -21,7 +21,8 @@ import numpy as np
 from nnsos.analysis.initial import initial_sigma_q
 from nnsos.analysis.line_search import Evaluator, bisection
 from nnsos.analysis.options import SequentialOptions
-from nnsos.analysis.claim import Claim, ProgressFn, Proof, SearchClock
+from nnsos.analysis.claim import Claim, Proof, SearchClock
+from nnsos.analysis.progress import Emitter, ProgressFn
 from nnsos.analysis.sequential_sdp import (FixedMultipliers, GrowObjective, Previous, ProblemA, ProblemB, SDPShape,
                                           SequentialSDP, box_moments)
 from nnsos.sos.certificate import CertificateReport, check_certificate, proven_point
@@ -114,12 +115,14 @@ def attempt(sets: LoopSets, opts: SequentialOptions, solver: str, sopts: dict, s
 
 
 class Runner:
-    """Feasibility oracle of problem A or B for the line search, counting SDPs and statuses."""
+    """Feasibility oracle of problem A or B for the line search, counting SDPs and statuses and reporting each
+    level it tries (events ``try`` and ``alpha`` of iteration :attr:`iteration`)."""
 
     def __init__(self, sets: LoopSets, opts: SequentialOptions, solver: str, sopts: dict, trace: Trace,
-                 pool: Evaluator[Attempt], progress: ProgressFn) -> None:
+                 pool: Evaluator[Attempt], progress: ProgressFn | None) -> None:
         self.sets, self.opts, self.solver, self.sopts = sets, opts, solver, sopts
-        self.trace, self.pool, self.progress = trace, pool, progress
+        self.trace, self.pool, self.say = trace, pool, Emitter(progress, method="sequential")
+        self.iteration = 1
         budget = opts.time_budget_s
         self.deadline = None if budget is None else time.perf_counter() + budget
 
@@ -127,7 +130,13 @@ class Runner:
         """The time budget is spent (never, without one)."""
         return self.deadline is not None and time.perf_counter() > self.deadline
 
+    def event(self, stage: str, kind: str, text: str, **fields) -> None:
+        """Report a level of problem ``kind`` of the current iteration, with the SDPs solved so far."""
+        self.say(stage, f"iter {self.iteration} {kind}: {text}", iteration=self.iteration, step=kind,
+                 sdps=self.trace.sdps, **fields)
+
     def many(self, spec: ProblemA | ProblemB, alphas: list[float]) -> list[Step | None]:
+        self.event("try", spec.kind, f"solving alpha {', '.join(f'{a:.5g}' for a in alphas)}", alphas=list(alphas))
         out = self.pool.map(partial(attempt, self.sets, self.opts, self.solver, self.sopts, spec), alphas)
         for _, key, timing in out:
             self.trace.count(key, timing)
@@ -147,6 +156,7 @@ class Runner:
         n = self.sets.n
         current = step.sigma_q()
         j_now = float(box_moments(current.exps, lo, hi, n) @ current.coefs)
+        self.event("try", "B", f"least-integral sigma_q at alpha {step.alpha:.5g}", alphas=[step.alpha])
         clock = SearchClock()
         sdp = replace(spec, grow=GrowObjective(box)).build(self.sets, step.alpha, SDPShape.from_options(self.opts))
         clock.built()
@@ -165,16 +175,20 @@ class Runner:
         self.trace.count("grow:" + key, timing)
         return better or step
 
-    def search(self, spec: ProblemA | ProblemB, lo: float, best: Step | None, label: str,
+    def search(self, spec: ProblemA | ProblemB, lo: float, best: Step | None,
                known: dict[float, Step | None] | None = None) -> Step | None:
-        report = lambda a, ok: self.progress(f"{label}: alpha {a:.5g} {'feasible' if ok else 'infeasible'}")  # noqa: E731
+        """The line search of ``spec`` from the feasible level ``lo`` (result ``best``)."""
+        def report(alpha: float, ok: bool) -> None:
+            self.event("alpha", spec.kind, f"alpha {alpha:.5g} {'feasible' if ok else 'infeasible'}", alpha=alpha,
+                       feasible=ok)
+
         tol = self.opts.rel_tol if self.opts.ls_tol is None else self.opts.ls_tol
         return bisection(partial(self.many, spec), lo, self.opts.delta_alpha, tol, best,
                          self.pool.workers, report, self.expired, known)
 
 
 def algorithm1(sets: LoopSets, opts: SequentialOptions, solver: str = "clarabel", sopts: dict | None = None,
-               progress: ProgressFn = lambda s: None) -> tuple[Step | None, Trace, str]:
+               progress: ProgressFn | None = None) -> tuple[Step | None, Trace, str]:
     """Run Algorithm 1; returns the last certified step (or ``None``), the trace and a message."""
     trace = Trace()
     sq, msg = initial_sigma_q(sets, opts.initial_P, solver)
@@ -185,10 +199,12 @@ def algorithm1(sets: LoopSets, opts: SequentialOptions, solver: str = "clarabel"
         return iterate(run, sq, opts, trace, progress)
 
 
-def iterate(run: Runner, sq: Polynomial, opts: SequentialOptions, trace: Trace, progress: ProgressFn
+def iterate(run: Runner, sq: Polynomial, opts: SequentialOptions, trace: Trace, progress: ProgressFn | None
             ) -> tuple[Step | None, Trace, str]:
     """Algorithm 1's iterations from the initial ``sigma_q`` on a feasibility oracle ``run`` (problems A and B
-    alternating, each by a line search on ``alpha``); the last certified step, the trace and a message."""
+    alternating, each by a line search on ``alpha``); the last certified step, the trace and a message.
+    ``progress`` receives an ``iteration`` event per iteration."""
+    say = Emitter(progress, method="sequential")
     t0 = time.perf_counter()
     spec_a = ProblemA(sq)
     alpha = opts.alpha0
@@ -211,14 +227,17 @@ def iterate(run: Runner, sq: Polynomial, opts: SequentialOptions, trace: Trace, 
                "sdps_so_far": trace.sdps, "elapsed_s": time.perf_counter() - t0,
                "sdp_sizes": (step_b or step_a).sdp.program.sizes()}
         trace.iterations.append(rec | ({"note": note} if note else {}))
-        progress(f"iter {it}: alpha_A {step_a.alpha:.5g}, alpha_B {step_b.alpha if step_b else note}, "
-                 f"{trace.sdps} SDPs, {rec['elapsed_s']:.1f}s")
+        say("iteration", f"iter {it}: alpha_A {step_a.alpha:.5g}, alpha_B "
+            f"{f'{step_b.alpha:.5g}' if step_b else note}, {trace.sdps} SDPs, {rec['elapsed_s']:.1f}s",
+            iteration=it, alpha_A=step_a.alpha, alpha_B=rec["alpha_B"], best_alpha=(step_b or step_a).alpha,
+            sdps=trace.sdps, elapsed_s=rec["elapsed_s"], note=note or None)
 
     for it in range(1, opts.max_iter + 1):
+        run.iteration = it
         if it > 1:
             spec_a, known = ProblemA(best.sigma_q(), best.active_pairs(opts.pairs_keep)), {}
         # the line search starts from the certified level alpha_b: it returns best when nothing above is feasible
-        step_a = run.search(spec_a, alpha_b, best, f"iter {it} A", known) or best
+        step_a = run.search(spec_a, alpha_b, best, known) or best
         out_of_time = run.expired()
         if step_a is best and best.problem == "B" and not out_of_time:
             # no level above alpha^B_{k-1}: B would fix the multipliers B_{k-1} already fixed (those of A_{k-1}),
@@ -228,7 +247,7 @@ def iterate(run: Runner, sq: Polynomial, opts: SequentialOptions, trace: Trace, 
         fixed = FixedMultipliers(step_a.frozen(step_a.sdp.m_V), step_a.frozen(step_a.sdp.m_Q),
                                  tuple(step_a.value(c) for c in step_a.sdp.m_box))
         spec_b = ProblemB(fixed, Previous(step_a.sigma_q(), step_a.alpha), step_a.active_pairs(opts.pairs_keep))
-        step_b = None if out_of_time else run.search(spec_b, step_a.alpha, None, f"iter {it} B")
+        step_b = None if out_of_time else run.search(spec_b, step_a.alpha, None)
         out_of_time = run.expired()
         if step_b is None and not out_of_time:  # B at exactly alpha^A is feasible in exact arithmetic (sigma_q = sigma_q^A)
             step_b = run.one(spec_b, step_a.alpha)
@@ -269,7 +288,7 @@ def search_sequential(sets: LoopSets, opts: SequentialOptions, solver: str = "cl
     """Algorithm 1; the claim: the last certified ``Q = {x : sigma_q(x) <= alpha}`` is an invariant region of
     attraction (proof ``sequential``: decrease on ``Q``, invariance of ``Q`` and, with box cuts, ``Q`` inside
     their box; ``V`` is block ``V``)."""
-    best, trace, msg = algorithm1(sets, opts, solver, sopts, progress or (lambda line: None))
+    best, trace, msg = algorithm1(sets, opts, solver, sopts, progress)
     extra = {"sequential": {"message": msg, "sdps": trace.sdps, "statuses": trace.statuses,
                             "iterations": [{k: (v if not isinstance(v, Polynomial) else None) for k, v in rec.items()
                                             if not k.startswith("sigma_q")} for rec in trace.iterations]}}

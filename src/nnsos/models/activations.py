@@ -13,6 +13,7 @@ Graphs from the paper: ReLU (``eq:SingleReLUSemialgebraicSet``), the softplus ap
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from fractions import Fraction
 from typing import ClassVar
 
 import numpy as np
@@ -161,6 +162,11 @@ class LeakyReLU(Activation):
         return {"slope": self.slope}
 
 
+SATURATION_SLOPE_CAP = 0.99
+"""Largest lower slope of the saturation's sector cut: ``k = 1`` would make the cut the equality ``y = v``, with
+no interior, which the interior-point solvers fail on (a smaller ``k`` is a weaker, still valid cut)."""
+
+
 @dataclass
 class Saturation(Activation):
     """``y = min(max(v, lo), hi)`` (hardtanh for ``lo = -1, hi = 1``).
@@ -187,6 +193,26 @@ class Saturation(Activation):
 
     def graph(self, v, y, aux):
         return ActivationGraph([y - self.lo, self.hi - y, (v - y) * (y - self.lo), (y - v) * (self.hi - y)], [])
+
+    def cuts(self, v, y, lo, hi):
+        """The pinched sector ``(s - k d)(d - s) >= 0`` about the equilibrium ``(v0, y0 = v0)`` over ``[lo, hi]``
+        (``d = v - v0``, ``s = y - y0``): the chord slope of the saturation from ``v0`` to any ``v`` of the
+        interval lies in ``[k, 1]``, ``k = min(cap, (hi_s - v0) / (hi - v0), (v0 - lo_s) / (v0 - lo))`` (the terms
+        where the interval passes the saturation's bounds ``lo_s, hi_s``; :data:`SATURATION_SLOPE_CAP` keeps the
+        sector's interior non-empty where the interval stays in the linear part), computed exactly in rationals
+        and rounded down. Only for an equilibrium strictly inside the linear part, where the sector is exact there."""
+        v0, y0 = v.coefficient([0] * v.nvars), y.coefficient([0] * y.nvars)
+        if not (self.lo < v0 < self.hi and y0 == v0 and lo <= v0 <= hi):
+            return []
+        fr = Fraction
+        slopes = [fr(SATURATION_SLOPE_CAP)]
+        if hi > self.hi:
+            slopes.append((fr(self.hi) - fr(v0)) / (fr(hi) - fr(v0)))
+        if lo < self.lo:
+            slopes.append((fr(v0) - fr(self.lo)) / (fr(v0) - fr(lo)))
+        k = float(np.nextafter(float(min(slopes)), -np.inf))
+        d, s = v - v0, y - y0
+        return [(s - d * k) * (d - s)]
 
     def params(self):
         return {"lo": self.lo, "hi": self.hi}

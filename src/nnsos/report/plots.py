@@ -1,21 +1,21 @@
 """Figures: phase portraits with Lyapunov level sets and certified regions, the activation comparison, and
-the counterexample's figure (``fig:CounterexampleLASLyapunovDecrease``). All saved as PNG (Agg backend)."""
+the counterexample's figure (``fig:CounterexampleLASLyapunovDecrease``). Figures are built without pyplot
+(backend-independent: a notebook displays them, a script saves them as PNG)."""
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Callable, Sequence
 
 import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from nnsos.models.activations import SoftplusApprox, TanhApprox  # noqa: E402
-from nnsos.models.loop import NeuralLoop  # noqa: E402
-from nnsos.poly.polynomial import Polynomial  # noqa: E402
+from nnsos.models.activations import SoftplusApprox, TanhApprox
+from nnsos.models.loop import NeuralLoop
+from nnsos.poly.polynomial import Polynomial
 
 StateFn = Callable[[np.ndarray], np.ndarray]
+VIRIDIS = matplotlib.colormaps["viridis"]
 
 
 def _grid(lo: np.ndarray, hi: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -23,16 +23,18 @@ def _grid(lo: np.ndarray, hi: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarra
     return g1, g2, np.column_stack([g1.ravel(), g2.ravel()])
 
 
-def phase_portrait(loop: NeuralLoop, lo: np.ndarray, hi: np.ndarray, path: Path, lyapunov: StateFn | None = None,
+def phase_portrait(loop: NeuralLoop, lo: np.ndarray, hi: np.ndarray, lyapunov: StateFn | None = None,
                    regions: Sequence[tuple[StateFn, float, str]] = (), title: str = "",
-                   extra_curves: Sequence[tuple[np.ndarray, str]] = ()) -> Path:
+                   extra_curves: Sequence[tuple[np.ndarray, str]] = ()) -> Figure:
     """Phase portrait of a 2-state loop (step directions and trajectories), level sets of ``V``, regions.
 
     ``lyapunov`` and the region functions map a batch of states to values (a polynomial in the state, or
     ``x -> p(x, lambda(x))`` through the forward pass); ``regions`` holds ``(p, level, label)`` for sets
-    ``{p <= level}``; ``extra_curves`` closed polylines (e.g. the MPC's feasible set).
+    ``{p <= level}``; ``extra_curves`` closed polylines (e.g. the MPC's feasible set). The figure is not
+    registered with pyplot: save it with ``savefig`` or let a notebook display it.
     """
-    fig, ax = plt.subplots(figsize=(6.4, 5.2))
+    fig = Figure(figsize=(6.4, 5.2))
+    ax = fig.subplots()
     g1, g2, pts = _grid(lo, hi, 25)
     step = loop.step(pts) - pts
     norm = np.linalg.norm(step, axis=1, keepdims=True)
@@ -52,9 +54,9 @@ def phase_portrait(loop: NeuralLoop, lo: np.ndarray, hi: np.ndarray, path: Path,
         ax.clabel(cs, fontsize=7, fmt="%.3g")
     for k, (poly, level, label) in enumerate(regions):
         vals = poly(fpts).reshape(f1.shape)
-        ax.contour(f1, f2, vals, levels=[level], colors=[plt.cm.viridis(k / max(1, len(regions) - 1))],
+        ax.contour(f1, f2, vals, levels=[level], colors=[VIRIDIS(k / max(1, len(regions) - 1))],
                    linewidths=1.6)
-        ax.plot([], [], color=plt.cm.viridis(k / max(1, len(regions) - 1)), label=label)
+        ax.plot([], [], color=VIRIDIS(k / max(1, len(regions) - 1)), label=label)
     for curve, label in extra_curves:
         ax.plot(curve[:, 0], curve[:, 1], "k--", lw=1.4, label=label)
     ax.set_xlim(lo[0], hi[0])
@@ -65,15 +67,14 @@ def phase_portrait(loop: NeuralLoop, lo: np.ndarray, hi: np.ndarray, path: Path,
     if regions or extra_curves:
         ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)
-    return path
+    return fig
 
 
 def activation_comparison(path: Path) -> Path:
     """``fig:ApproximateActivationFunctions``: lambda_sp vs softplus (c_sp = ln 2^2), lambda_tanh vs tanh (1.171)."""
     v = np.linspace(-5, 5, 400)
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9, 3.6))
+    fig = Figure(figsize=(9, 3.6))
+    a1, a2 = fig.subplots(1, 2)
     a1.plot(v, np.log1p(np.exp(v)), label="softplus(x) = ln(1 + e^x)")
     a1.plot(v, SoftplusApprox(float(np.log(2) ** 2)).forward(v), "--", label="lambda_sp(x), c_sp = ln(2)^2")
     a2.plot(v, np.tanh(v), label="tanh(x)")
@@ -84,14 +85,14 @@ def activation_comparison(path: Path) -> Path:
         ax.set_xlabel("x")
     fig.tight_layout()
     fig.savefig(path, dpi=130)
-    plt.close(fig)
     return path
 
 
 def counterexample_figure(v: Polynomial, q_bound: float, path: Path, title: str = "") -> Path:
     """``fig:CounterexampleLASLyapunovDecrease``: ``V(x)``, the set ``Q`` and the step ``x -> 2x``."""
     xs = np.linspace(-3, 3, 600)
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig = Figure(figsize=(6, 4))
+    ax = fig.subplots()
     ax.plot(xs, v(xs[:, None]), color="tab:blue", label="V(x)")
     r = np.sqrt(q_bound)
     ax.axvspan(-r, r, color="gray", alpha=0.2, label="Q = {x^2 <= 1/4}")
@@ -106,5 +107,4 @@ def counterexample_figure(v: Polynomial, q_bound: float, path: Path, title: str 
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=130)
-    plt.close(fig)
     return path

@@ -6,6 +6,7 @@ import math
 from pathlib import Path
 
 import numpy as np
+from matplotlib.figure import Figure
 
 from nnsos.analysis.claim import size_line
 from nnsos.analysis.result import AnalysisResult
@@ -32,36 +33,48 @@ def jsonable(obj):
     return obj
 
 
+def result_document(result: AnalysisResult, problem: Problem) -> dict:
+    """The ``result.json`` document of a run (JSON-ready)."""
+    return jsonable({"problem": problem.name, "description": problem.description,
+                     "states": list(problem.loop.state_names), "source": problem.source, **result.to_dict()})
+
+
 def write_json(result: AnalysisResult, problem: Problem, path: Path) -> dict:
     """Write ``result.json`` and return the dictionary written."""
-    data = {"problem": problem.name, "description": problem.description, "states": list(problem.loop.state_names),
-            "source": problem.source, **result.to_dict()}
-    data = jsonable(data)
+    data = result_document(result, problem)
     path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
     return data
+
+
+def phase_figure(result: AnalysisResult, problem: Problem) -> Figure | None:
+    """The phase portrait of a 2-state loop with ``V``'s level sets and the regions of the result (else ``None``)."""
+    if problem.loop.n != 2:
+        return None
+    from nnsos.models.semialgebraic import build_loop_sets
+
+    sets = build_loop_sets(problem.loop)
+    lyap = sets.evaluator(result.lyapunov, result.lyapunov_vars) if result.lyapunov is not None else None
+    regions: list[tuple[plots.StateFn, float, str]] = []
+    seq = result.extra.get("sequential", {}).get("regions", [])
+    for rec in seq:
+        regions.append((Polynomial.from_dict(rec["sigma_q_A"]), rec["alpha_A"], f"Q^A after iteration {rec['iteration']}"))
+    if result.region is not None and result.region_level is not None and not seq:
+        regions.append((sets.evaluator(result.region, result.region_vars), result.region_level, "certified region"))
+    if result.method in ("local", "local-sdp-only", "reduced"):
+        for i, q in enumerate(problem.region):
+            regions.append((-q, 0.0, f"Q (q{i} >= 0)"))
+    lo, hi = problem.plot_box()
+    return plots.phase_portrait(problem.loop, lo, hi, lyap, regions, title=f"{problem.name}: {result.verdict} "
+                                f"({result.method})", extra_curves=problem.curves)
 
 
 def make_figures(result: AnalysisResult, problem: Problem, out: Path) -> list[Path]:
     """The figures that fit the problem: phase portrait (2 states), then the problem's own ``figures``."""
     figs: list[Path] = []
-    lo, hi = problem.plot_box()
-    if problem.loop.n == 2:
-        from nnsos.models.semialgebraic import build_loop_sets
-
-        sets = build_loop_sets(problem.loop)
-        lyap = sets.evaluator(result.lyapunov, result.lyapunov_vars) if result.lyapunov is not None else None
-        regions: list[tuple[plots.StateFn, float, str]] = []
-        seq = result.extra.get("sequential", {}).get("regions", [])
-        for rec in seq:
-            regions.append((Polynomial.from_dict(rec["sigma_q_A"]), rec["alpha_A"], f"Q^A after iteration {rec['iteration']}"))
-        if result.region is not None and result.region_level is not None and not seq:
-            regions.append((sets.evaluator(result.region, result.region_vars), result.region_level, "certified region"))
-        if result.method in ("local", "local-sdp-only", "reduced"):
-            for i, q in enumerate(problem.region):
-                regions.append((-q, 0.0, f"Q (q{i} >= 0)"))
-        figs.append(plots.phase_portrait(problem.loop, lo, hi, out / "phase_portrait.png", lyap, regions,
-                                         title=f"{problem.name}: {result.verdict} ({result.method})",
-                                         extra_curves=problem.curves))
+    fig = phase_figure(result, problem)
+    if fig is not None:
+        fig.savefig(out / "phase_portrait.png", dpi=130)
+        figs.append(out / "phase_portrait.png")
     figs.extend(draw(out) for draw in problem.figures)
     return figs
 

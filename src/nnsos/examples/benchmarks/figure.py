@@ -3,13 +3,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
+from matplotlib.figure import Figure
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from nnsos.problem import Problem  # noqa: E402
+from nnsos.problem import Problem
 
 STYLES = {"empirical": ("tab:gray", "empirical region of attraction (simulation)"),
           "peer": ("tab:orange", "{peer}"), "certified": ("tab:blue", "certified (Algorithm 1)")}
@@ -22,7 +19,8 @@ def regions_figure(box: tuple[np.ndarray, np.ndarray], grid: int, masks: dict[st
     cell = (hi - lo) / grid
     axes = [lo[i] + cell[i] * (np.arange(grid) + 0.5) for i in range(2)]
     g1, g2 = np.meshgrid(axes[0], axes[1], indexing="ij")
-    fig, ax = plt.subplots(figsize=(6.4, 5.2))
+    fig = Figure(figsize=(6.4, 5.2))
+    ax = fig.subplots()
     for key, (colour, label) in STYLES.items():
         if key not in masks:
             continue
@@ -41,5 +39,4 @@ def regions_figure(box: tuple[np.ndarray, np.ndarray], grid: int, masks: dict[st
     ax.legend(fontsize=7, loc="upper right")
     fig.tight_layout()
     fig.savefig(path, dpi=130)
-    plt.close(fig)
     return path
