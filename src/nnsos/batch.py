@@ -34,18 +34,16 @@ def problem_files(spec: str) -> list[Path]:
 
 def _one(path: Path, out_root: Path, method: str | None, solver: str) -> dict:
     """Load, run and write one problem; returns its summary row (never raises)."""
-    from nnsos.io.problem_file import load_problem
-    from nnsos.problem import run_problem
-    from nnsos.report.writer import write_outputs
+    from nnsos.api import load, verify
 
     t0 = time.perf_counter()
     row = {"file": str(path), "problem": path.stem, "method": method, "verdict": "error", "reason": "", "total_s": 0.0}
     try:
-        problem = load_problem(path)
-        result = run_problem(problem, method, solver)
-        write_outputs(result, problem, out_root / problem.name)
-        row.update(problem=problem.name, method=result.method, verdict=result.verdict, reason=result.reason,
-                   sound=result.checks.get("sound"), out=str(out_root / problem.name))
+        problem = load(path)
+        result = verify(problem, method, solver=solver)
+        result.save(out_root / problem.name)
+        row.update(problem=problem.name, method=result.analysis.method, verdict=result.verdict, reason=result.reason,
+                   sound=result.analysis.checks.get("sound"), out=str(out_root / problem.name))
     except Exception as exc:  # noqa: BLE001 - a failed problem is a row of the summary, not the end of the batch
         row["reason"] = f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
     row["total_s"] = time.perf_counter() - t0

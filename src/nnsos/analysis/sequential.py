@@ -26,6 +26,7 @@ from nnsos.analysis.progress import Emitter, ProgressFn
 from nnsos.analysis.sequential_sdp import (FixedMultipliers, GrowObjective, Previous, ProblemA, ProblemB, SDPShape,
                                           SequentialSDP, box_moments)
 from nnsos.sos.certificate import CertificateReport, check_certificate, proven_point
+from nnsos.models.activations import Activation
 from nnsos.models.semialgebraic import LoopSets
 from nnsos.poly.affine import AffinePoly
 from nnsos.poly.polynomial import Polynomial
@@ -283,6 +284,15 @@ def regions_nested(sets: LoopSets, trace: Trace, box: tuple[np.ndarray, np.ndarr
     return bad
 
 
+def _box_hint(sets: LoopSets) -> str:
+    """What to try when Algorithm 1 failed without cuts although the loop has neurons whose box cuts exist."""
+    if sets.valid_box is not None:
+        return ""
+    names = sorted({a.name for a in sets.loop.activations if type(a).cuts is not Activation.cuts})
+    return (f"; without analysis.sequential.bounds_box the {', '.join(names)} neurons have only their global "
+            "enclosures: set bounds_box (e.g. to analysis.box) to use their enclosures over that box") if names else ""
+
+
 def search_sequential(sets: LoopSets, opts: SequentialOptions, solver: str = "clarabel", sopts: dict | None = None,
                       progress: ProgressFn | None = None) -> Claim:
     """Algorithm 1; the claim: the last certified ``Q = {x : sigma_q(x) <= alpha}`` is an invariant region of
@@ -298,7 +308,7 @@ def search_sequential(sets: LoopSets, opts: SequentialOptions, solver: str = "cl
     claim = Claim("sequential", "LAS", sets, extra=extra, lyapunov_block=("sequential", "V"))
     claim.timing = dict(trace.timing)
     if best is None:
-        claim.failure = msg
+        claim.failure = msg + _box_hint(sets)
         return claim
     claim.proofs.append(Proof("sequential", best.solution, sets, best.report))
     claim.solver_status, claim.sizes = best.solution.status.value, best.sdp.program.sizes()

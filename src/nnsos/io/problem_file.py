@@ -31,8 +31,8 @@ from nnsos.problem import METHODS, Problem
 
 TOP_KEYS = {"name", "description", "states", "inputs", "plant", "controller", "analysis"}
 PLANT_KEYS = {"type", "dynamics", "lift_products", "input_saturation", "saturation_form", "ts", "A", "B", "nonlinearities"}
-CONTROLLER_KEYS = {"layers", "file", "csv_dir", "state_dict", "architecture", "activation", "type", "matrices",
-                   "activations"}
+CONTROLLER_KEYS = {"layers", "file", "csv_dir", "state_dict", "architecture", "onnx", "activation", "type",
+                   "matrices", "activations"}
 # which plant entries each plant type reads, and what that type is given by (for the message on the others)
 PLANT_TYPES = {"explicit": ({"type", "dynamics", "lift_products", "input_saturation", "saturation_form"},
                             "an explicit plant is x+ = plant.dynamics(x, u); write the function into plant.dynamics"),
@@ -46,6 +46,7 @@ CONTROLLER_SOURCES = {"layers": ({"layers"}, "with inline layers every layer nam
                                                              "hidden layers"),
                       "state_dict": ({"state_dict", "architecture"}, "controller.architecture names every layer's "
                                                                      "activation"),
+                      "onnx": ({"onnx"}, "an ONNX network's operators give its activations"),
                       "type ren": ({"type", "matrices", "activations"}, "a REN is given by matrices and activations")}
 SECTION_MODELS: dict[str, type[SimulationCheck]] = {"sequential": SequentialOptions, "iqc": IQCOptions}  # own sections
 ANALYSIS_OWN = {"method", "region", "box", "reductions", *SECTION_MODELS}  # the others: the methods' own settings
@@ -137,7 +138,7 @@ def _has_own_activations(path: Path) -> bool:
 
 
 def _network_file(spec: dict, source: str, n_in: int, base: Path) -> FeedForward:
-    """The controller network from an ``.npz`` ``file``, a ``csv_dir`` or a torch ``state_dict``."""
+    """The controller network from an ``.npz`` ``file``, a ``csv_dir``, a torch ``state_dict`` or an ``onnx`` model."""
     path = base / str(spec[source])
     try:
         found = path.exists()
@@ -156,11 +157,17 @@ def _network_file(spec: dict, source: str, n_in: int, base: Path) -> FeedForward
             net = FeedForward.from_npz(path, spec.get("activation"))
         elif source == "csv_dir":
             net = FeedForward.from_csv_dir(path, _require(spec, "activation", "controller"))
+        elif source == "onnx":
+            from nnsos.models.onnx_import import from_onnx
+
+            net = from_onnx(path)
         else:
             from nnsos.models.torch_import import load_state_dict_file
 
             net = load_state_dict_file(path, _require(spec, "architecture", "controller"))
-    except InputError as exc:  # the architecture's own errors name architecture[i]: say where it is
+    except InputError as exc:  # the architecture's (architecture[i]) and the ONNX model's own errors: say where
+        if source == "onnx":
+            raise InputError(f"controller.onnx: {exc}") from None
         raise (InputError(f"controller.{exc}") if str(exc).startswith("architecture") else exc) from None
     except NNSOSError:
         raise
@@ -183,8 +190,8 @@ def _controller_source(spec: dict) -> str:
 
 
 def _controller(spec: dict, source: str, n_in: int, base: Path) -> FeedForward:
-    """The feedforward controller network: inline ``layers``, an ``.npz`` ``file``, a ``csv_dir`` or a torch
-    ``state_dict``."""
+    """The feedforward controller network: inline ``layers``, an ``.npz`` ``file``, a ``csv_dir``, a torch
+    ``state_dict`` or an ``onnx`` model."""
     if source != "layers":
         return _network_file(spec, source, n_in, base)
     layers = spec["layers"]

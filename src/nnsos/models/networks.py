@@ -5,7 +5,8 @@
 outputs are the lifting variables of eq:HiddenLayerNeuralNet. All affine maps are ``layers[0..ell]``; the
 last, ``layers[ell]``, is the output layer and has identity activations (loaders append ``W = I`` when a
 description ends with a nonlinearity). :class:`Layer` is one affine map with its per-neuron activations;
-:meth:`FeedForward.to_implicit` writes the network as an :class:`~nnsos.models.implicit.ImplicitNetwork`.
+:meth:`FeedForward.to_implicit` writes the network as an :class:`~nnsos.models.implicit.ImplicitNetwork`;
+:func:`assemble_network` builds one from the items that the torch and ONNX importers read.
 
 :class:`~nnsos.models.implicit.ImplicitNetwork`, :class:`~nnsos.models.implicit.SolveError` and the shared
 helpers (``as_array``, ``slope_range``, ``ActivationBank``, ``ActivationSpec``) are defined in
@@ -17,7 +18,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -71,6 +72,30 @@ def with_output_layer(layers: list[Layer]) -> list[Layer]:
         n = layers[-1].W.shape[0]
         layers = layers + [Layer.build(f"layers[{len(layers)}]", np.eye(n))]
     return layers
+
+
+def assemble_network(items: Sequence[tuple[str, Any]]) -> "FeedForward":
+    """A :class:`FeedForward` from importer items in order: ``("linear", (W, b))`` (``b`` may be ``None``) and
+    ``("act", activation)`` (an :class:`Activation`, or ``None`` for the identity, which is skipped).
+
+    An activation applies to the neurons of the preceding linear item; an identity map ``W = I`` is inserted
+    between two activations in a row, and an identity output layer is appended after a final activation (both
+    exact). The first item that is not skipped must be linear.
+    """
+    layers: list[Layer] = []
+    for kind, payload in items:
+        if kind == "linear":
+            W, b = payload
+            layers.append(Layer.build(f"layers[{len(layers)}]", W, b))
+        elif payload is not None:
+            if not layers:
+                raise InputError("the network must start with a Linear layer before any activation")
+            if not layers[-1].is_affine:  # two activations in a row: insert an identity map between them
+                layers.append(Layer.build(f"layers[{len(layers)}]", np.eye(layers[-1].W.shape[0])))
+            layers[-1] = Layer.build(f"layers[{len(layers) - 1}]", layers[-1].W, layers[-1].b, payload)
+    if not layers:
+        raise InputError("the network has no Linear layer")
+    return FeedForward(with_output_layer(layers))
 
 
 class FeedForward:

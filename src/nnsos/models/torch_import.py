@@ -11,8 +11,8 @@ thresholds below 20 are refused.
 
 torch is imported lazily: ``import nnsos.models.torch_import`` works without it, and the functions raise
 :class:`~nnsos.errors.InputError` asking for ``pip install torch==2.13.0``. Weight files are read with
-``torch.load(..., weights_only=True)`` only. ONNX import is not provided (the ``onnx`` package is not a
-dependency).
+``torch.load(..., weights_only=True)`` only. ONNX files (e.g. from ``torch.onnx.export``) are read by
+:mod:`nnsos.models.onnx_import`, which maps the same modules to the same activations.
 """
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ from nnsos.models.activations import Activation, LeakyReLU, ReLU, Saturation
 from nnsos.models.activations import SoftplusApprox as SpA
 from nnsos.models.activations import TanhApprox as TaA
 from nnsos.models.enclosures import C_SP, C_TANH
-from nnsos.models.networks import FeedForward, Layer, with_output_layer
+from nnsos.models.networks import FeedForward, assemble_network
 from nnsos.models.smooth import Sigmoid, Softplus, Tanh
 
 __all__ = ["SoftplusApprox", "TanhApprox", "from_torch", "from_state_dict", "load_state_dict_file"]
@@ -117,24 +117,6 @@ def _activation(kind: str, params: Mapping[str, Any], where: str) -> Activation 
     return act
 
 
-def _assemble(items: Sequence[tuple[str, Any]]) -> FeedForward:
-    """Build layers from ``("linear", (W, b))`` and ``("act", Activation | None)`` items in order."""
-    layers: list[Layer] = []
-    for kind, payload in items:
-        if kind == "linear":
-            W, b = payload
-            layers.append(Layer.build(f"layers[{len(layers)}]", W, b))
-        elif payload is not None:
-            if not layers:
-                raise InputError("the network must start with a Linear layer before any activation")
-            if not layers[-1].is_affine:  # two activations in a row: insert an identity map between them
-                layers.append(Layer.build(f"layers[{len(layers)}]", np.eye(layers[-1].W.shape[0])))
-            layers[-1] = Layer.build(f"layers[{len(layers) - 1}]", layers[-1].W, layers[-1].b, payload)
-    if not layers:
-        raise InputError("the network has no Linear layer")
-    return FeedForward(with_output_layer(layers))
-
-
 def _numpy(t: Any) -> np.ndarray:
     """A tensor (or array-like) as a float64 array."""
     return np.asarray(t.detach().cpu().double().numpy() if hasattr(t, "detach") else t, dtype=float)
@@ -174,7 +156,7 @@ def from_torch(model: Any) -> FeedForward:
                 items.append(("act", _activation(kind, params, where)))
 
     walk(model, "")
-    return _assemble(items)
+    return assemble_network(items)
 
 
 def from_state_dict(state_dict: Mapping[str, Any], architecture: Sequence[str | Mapping] | Any,
@@ -218,7 +200,7 @@ def from_state_dict(state_dict: Mapping[str, Any], architecture: Sequence[str | 
     extra = sorted(k for k in state_dict if k.startswith(prefix) and k not in used)
     if extra:
         raise InputError(f"state dict entries not used by the architecture: {extra}")
-    return _assemble(items)
+    return assemble_network(items)
 
 
 def load_state_dict_file(path: str | Path, architecture: Sequence[str | Mapping] | Any,
