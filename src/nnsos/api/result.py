@@ -74,8 +74,8 @@ def verify(target: Loop | Problem | str | Path, method: str | None = None, *, so
     solver
         ``clarabel`` (default), ``scs``, ``cvxopt`` or ``mosek``.
     box
-        One ``[lo, hi]`` row per state: where plots are drawn and the simulation check samples (and the
-        default bounds of the local methods' cuts).
+        One ``[lo, hi]`` row per state: where plots are drawn and the simulation check samples (and iqc's
+        default box of cuts; Algorithm 1 and the two-step methods take theirs from ``bounds_box``).
     region
         Expressions ``q_i(x) >= 0`` (sympy or text) of the region ``Q`` the local methods work in.
     time_limit
