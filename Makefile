@@ -23,7 +23,7 @@ lint: $(STAMP)
 
 # the documentation site (docs/, mkdocs.yml), warnings as errors
 docs: $(STAMP)
-	$(VENV)/bin/mkdocs build --strict --quiet --site-dir site
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --quiet --site-dir site
 
 test: $(STAMP) lint docs
 	$(PY) -m pytest -q

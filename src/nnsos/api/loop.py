@@ -146,7 +146,7 @@ class Controller:
         """From weight matrices and biases, one per layer; the last layer is the affine output layer.
 
         ``activations`` is one activation for all hidden layers, or one per hidden layer (a name such as
-        ``"tanh"``, ``"relu"``, ``{"name": "leaky_relu", "alpha": 0.1}``, or a list with one per neuron).
+        ``"tanh"``, ``"relu"``, ``{"name": "leaky_relu", "slope": 0.1}``, or a list with one per neuron).
         """
         biases = list(biases) if biases is not None else [None] * len(weights)
         if len(biases) != len(weights) or not weights:

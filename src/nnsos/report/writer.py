@@ -16,13 +16,16 @@ from nnsos.report import plots
 
 
 def jsonable(obj):
-    """JSON-ready copy: numpy arrays and scalars to Python values, non-finite floats to strings."""
+    """JSON-ready copy: numpy arrays and scalars to Python values, non-finite floats to strings, complex numbers to
+    ``{re, im}`` (real ones to their real part)."""
     if isinstance(obj, dict):
         return {str(k): jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
         return [jsonable(v) for v in obj]
     if isinstance(obj, np.ndarray):
         return jsonable(obj.tolist())
+    if isinstance(obj, (complex, np.complexfloating)):
+        return jsonable(obj.real) if obj.imag == 0 else {"re": jsonable(obj.real), "im": jsonable(obj.imag)}
     if isinstance(obj, (np.floating, float)):
         f = float(obj)
         return f if math.isfinite(f) else str(f)
