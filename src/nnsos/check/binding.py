@@ -49,7 +49,7 @@ certificate's own sets.
 """
 from __future__ import annotations
 
-from itertools import combinations
+from itertools import combinations, islice
 from typing import Iterator, Sequence
 
 import numpy as np
@@ -66,6 +66,12 @@ from nnsos.poly.polynomial import Polynomial
 EPS = float(np.finfo(float).eps)
 REL_ROUND = 64 * EPS  # per-coefficient rounding allowance, relative to the coefficients compared
 ABS_ROUND = 8 * EPS  # ... plus a few units of the largest coefficient (cancellations to exactly zero)
+FILTER_POINTS, FILTER_SEED = 8, 20_251_218
+"""Random points at which candidate products of inequalities are compared with a multiplied polynomial in value
+(a filter before the exact comparison, :meth:`_Allowed._products_like`)."""
+FILTER_CHUNK = 100_000  # factor sets compared at once (bounded memory)
+FILTER_RTOL = 1e-9
+"""Relative tolerance of that filter, against the values with absolute coefficients (far above rounding)."""
 MAX_FACTORS = 3  # largest product of inequalities a multiplier may carry (reduced: max_factors, default 2)
 LoopLike = LoopSets | SuccessorSets
 HYPOTHESES: dict[str, tuple[str, ...]] = {
@@ -217,35 +223,59 @@ class _Allowed:
         for q in self.ineqs:
             self.index.setdefault(_key(q), []).append(q)
         self.support = [_support(q) for q in self.ineqs]
+        self.degrees = np.array([q.degree if q.nterms else 0 for q in self.ineqs], dtype=int)
+        self.points = np.random.default_rng(FILTER_SEED).uniform(-2.0, 2.0, size=(FILTER_POINTS, nvars))
+        self.values, self.bounds = self._values(self.ineqs)
         self.products: dict[bytes, list[Polynomial]] = {}  # inequalities and their products only: >= 0
         self.eqs = [q for q in (_fit(p, nvars) for p in eqs) if q is not None]
+        self.eq_index: dict[bytes, list[Polynomial]] = {}
         for p in self.eqs:
             self.index.setdefault(_key(p), []).append(p)
+            self.eq_index.setdefault(_key(p), []).append(p)
         self.region = None if region is None else [q for q in (_fit(p, nvars) for p in region) if q is not None]
         self.claimed = None if claimed is None else [q for q in (_fit(p, nvars) for p in claimed) if q is not None]
 
+    def _values(self, polys: Sequence[Polynomial]) -> tuple[np.ndarray, np.ndarray]:
+        """Values of ``polys`` at :attr:`points` and the same with absolute coefficients at ``|points|`` (a scale
+        of their rounding errors), each of shape ``(len(polys), FILTER_POINTS)``."""
+        if not polys:
+            return np.zeros((0, FILTER_POINTS)), np.zeros((0, FILTER_POINTS))
+        vals = np.array([q(self.points) for q in polys])
+        absolute = np.array([Polynomial(q.exps, np.abs(q.coefs), check=False)(np.abs(self.points)) for q in polys])
+        return vals, absolute
+
     def _products_like(self, p: Polynomial) -> list[Polynomial]:
-        """The products of 1 to ``max_factors`` of the loop's inequalities with the monomials of ``p``, built on
-        demand (all products up front are millions on a 64-neuron loop): only non-constant factors whose variables
-        are among ``p``'s, of total degree ``deg p`` (a product's degree is the sum of its factors'), together using
-        all of ``p``'s variables, are multiplied out."""
-        key = _key(p)
-        if key not in self.products:
+        """The products of 1 to ``max_factors`` of the loop's inequalities equal to ``p``, found on demand (all
+        products up front are millions on a 64-neuron loop): of the factor sets of total degree ``deg p`` (a
+        product's degree is the sum of its factors'), only those whose product matches ``p`` in value at
+        :data:`FILTER_POINTS` random points are multiplied out, and those are compared with ``p`` exactly by the
+        caller. The values only select candidates; they decide nothing."""
+        key, exact = _key(p), _key(p) + p.coefs.tobytes()  # the filter is by value: one entry per polynomial
+        if exact not in self.products:
             supp = _support(p)
-            cand = [i for i, s in enumerate(self.support) if s <= supp and 1 <= self.ineqs[i].degree <= p.degree]
+            cand = np.array([i for i, s in enumerate(self.support) if s <= supp and 1 <= self.degrees[i] <= p.degree],
+                            dtype=int)
+            (pv,), (pa,) = self._values([p])
             found = []
-            for k in range(1, min(self.max_factors, p.degree) + 1):  # k factors of degree >= 1: degree >= k
-                for combo in combinations(cand, k):
-                    if (sum(self.ineqs[i].degree for i in combo) != p.degree
-                            or frozenset().union(*(self.support[i] for i in combo)) != supp):
-                        continue
-                    prod = Polynomial.constant(self.nvars, 1.0)
-                    for i in combo:
-                        prod = prod * self.ineqs[i]
-                    if _key(prod) == key:
-                        found.append(prod)
-            self.products[key] = found
-        return self.products[key]
+            for k in range(1, min(self.max_factors, p.degree, len(cand)) + 1):
+                every = combinations(cand.tolist(), k)
+                while chunk := list(islice(every, FILTER_CHUNK)):
+                    combos = np.array(chunk, dtype=int).reshape(-1, k)
+                    combos = combos[self.degrees[combos].sum(axis=1) == p.degree]
+                    prod_v, prod_a = self.values[combos].prod(axis=1), self.bounds[combos].prod(axis=1)
+                    near = np.all(np.abs(prod_v - pv) <= FILTER_RTOL * (prod_a + pa), axis=1)
+                    for combo in combos[near]:
+                        prod = Polynomial.constant(self.nvars, 1.0)
+                        for i in combo:
+                            prod = prod * self.ineqs[i]
+                        if _key(prod) == key:
+                            found.append(prod)
+            self.products[exact] = found
+        return self.products[exact]
+
+    def is_equality(self, p: Polynomial) -> bool:
+        """``p`` is one of the loop's equalities (up to the rounding bound), looked up by its monomials."""
+        return any(difference(p, h)[1] for h in self.eq_index.get(_key(p), []))
 
     def is_inequality_product(self, p: Polynomial) -> bool:
         """``p`` is a product of 1 to ``max_factors`` of the loop's inequalities (so ``p >= 0`` on its set)."""
@@ -265,7 +295,7 @@ class _Allowed:
             return "" if node.get("nonneg") and all(node["nonneg"]) else "a multiplier of free sign"
         if op == "mul":
             p = poly_from_dict(node["poly"])
-            if any(difference(p, h)[1] for h in self.eqs):
+            if self.is_equality(p):
                 return ""
             why = self.why_not(p)
             return f"a multiple of a polynomial that is {why}" if why else self.term_problem(node["term"])
@@ -415,8 +445,8 @@ def bind_certificate(cert: dict, loop: NeuralLoop, region: Sequence[Polynomial] 
                     problems.append(f"compose node {path}: substitution differs from the loop's successor map")
     valid_box = None if sets is None else _base(sets).valid_box
     out["templates"], wrong = template_problems(hypotheses, TemplateData(
-        nvars, allowed.n, list(cert["vars"]), allowed.region, allowed.claimed, allowed.eqs, valid_box, difference,
-        allowed.term_problem))
+        nvars, allowed.n, list(cert["vars"]), allowed.region, allowed.claimed, allowed.is_equality, valid_box,
+        difference, allowed.term_problem))
     problems += wrong
     out["ok"], out["reason"] = not problems, "; ".join(problems[:4]) + (f" (+{len(problems) - 4} more)" if len(problems) > 4 else "")
     return out

@@ -74,8 +74,9 @@ class TemplateData:
     claimed
         The claimed ``V`` and region polynomial (``None`` or empty: not known; ``gamma - V`` is then recognised
         by its form only).
-    equalities
-        The loop's equalities ``h`` (and ``h_plus``): their multipliers are free, either sign is allowed.
+    is_equality
+        Whether a polynomial is one of the loop's equalities ``h`` (and ``h_plus``): their multipliers are free,
+        either sign is allowed.
     valid_box
         The recorded ``valid_box`` ``(lo, hi)`` of the cuts, or ``None``.
     difference
@@ -90,7 +91,7 @@ class TemplateData:
     names: Sequence[str]
     region: Sequence[Polynomial] | None
     claimed: Sequence[Polynomial] | None
-    equalities: Sequence[Polynomial]
+    is_equality: Callable[[Polynomial], bool]
     valid_box: tuple[np.ndarray, np.ndarray] | None
     difference: Difference
     nonneg: Callable[[dict], str]
@@ -177,8 +178,7 @@ class _Reader:
         for i, (c, nd) in enumerate(self.terms):
             if i in self.used:
                 continue
-            if nd["op"] == "mul" and any(self.data.difference(poly_from_dict(nd["poly"]), h)[1]
-                                         for h in self.data.equalities):
+            if nd["op"] == "mul" and self.data.is_equality(poly_from_dict(nd["poly"])):
                 continue
             if c >= 0:
                 self.fail(f"a {nd['op']!r} term with sign {c:+.3g} (multiplier terms must be subtracted)")
