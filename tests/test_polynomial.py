@@ -433,3 +433,19 @@ def test_unique_rows_matches_numpy_and_is_grlex() -> None:
         assert np.array_equal(uniq[inverse], exps)
         assert uniq.shape[0] == np.unique(exps, axis=0).shape[0]
         assert np.array_equal(grlex_order(uniq), np.arange(uniq.shape[0]))
+
+
+@pytest.mark.parametrize("nvars, top", [(1, 1), (7, 3), (62, 1), (100, 2), (5, 2 ** 20), (3, 2 ** 40)])
+def test_grlex_order_and_unique_rows_match_a_tuple_sort(nvars, top):
+    """The packed sort keys order rows exactly as (degree, row) tuples do, across word boundaries and row chunks."""
+    from nnsos.poly.polynomial import SORT_CHUNK, grlex_order, unique_rows
+
+    rng = np.random.default_rng(nvars)
+    exps = rng.integers(0, top + 1, size=(SORT_CHUNK + 300, nvars))
+    exps[::7] = exps[3]  # repeated rows
+    order = grlex_order(exps)
+    keys = [(int(r.sum()), tuple(int(v) for v in r)) for r in exps[order]]
+    assert keys == sorted(keys)
+    uniq, inverse = unique_rows(exps)
+    assert np.array_equal(uniq[inverse], exps)
+    assert len(uniq) == len({tuple(r) for r in exps.tolist()})

@@ -154,11 +154,11 @@ def check(result_file: Path = typer.Argument(..., help="result.json written by v
     import json
 
     from nnsos.check.recheck import recheck
-    from nnsos.io.documents import load_document
+    from nnsos.io.documents import load_result
     from nnsos.report.writer import jsonable
     from nnsos.sources import rebuild
 
-    data = load_document(result_file, "result file")
+    data = load_result(result_file)
     if samples < 1 or starts < 0:
         raise NNSOSError(f"--samples must be positive and --starts non-negative, got {samples}, {starts}")
     t0 = time.perf_counter()

@@ -177,7 +177,9 @@ class Result:
         from nnsos.check.recheck import recheck
         from nnsos.sources import rebuild
 
-        return recheck(json.loads(json.dumps(self.json)), samples=samples, seed=seed, starts=starts, rebuild=rebuild)
+        from nnsos.report.writer import dumps
+
+        return recheck(json.loads(dumps(self.json)), samples=samples, seed=seed, starts=starts, rebuild=rebuild)
 
     def summary(self) -> list[str]:
         """The lines the command line prints."""

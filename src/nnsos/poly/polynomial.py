@@ -22,6 +22,8 @@ import numpy as np
 from nnsos.errors import PolynomialInvariantError
 
 Number = int | float
+SORT_CHUNK = 1 << 15
+"""Rows packed at once by :func:`_sort_keys`."""
 
 
 def _sort_keys(exps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -37,9 +39,15 @@ def _sort_keys(exps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     if n == 0 or exps.min() < 0 or bits > 62:
         return exps.reshape(m, n), degree
     per = 62 // bits
-    words = np.zeros((m, -(-n // per)), dtype=np.int64)
-    for j in range(n):
-        words[:, j // per] |= exps[:, j] << np.int64(bits * (per - 1 - j % per))
+    nwords = -(-n // per)
+    shifts = (bits * (per - 1 - np.arange(per))).astype(np.int64)
+    words = np.empty((m, nwords), dtype=np.int64)
+    for lo in range(0, m, SORT_CHUNK):  # rows in chunks: the temporaries stay a few times one chunk of exps
+        rows = exps[lo: lo + SORT_CHUNK]
+        padded = np.zeros((rows.shape[0], nwords * per), dtype=np.int64)
+        padded[:, :n] = rows
+        # the fields of a word do not overlap, so their sum is their bitwise or (vectorised, no column loop)
+        words[lo: lo + SORT_CHUNK] = (padded.reshape(rows.shape[0], nwords, per) << shifts).sum(axis=2)
     return words, degree
 
 

@@ -1,9 +1,12 @@
 """Write a run's outputs: ``result.json``, PNG figures and a Markdown report, in one output folder."""
 from __future__ import annotations
 
+import gzip
+import hashlib
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -13,6 +16,12 @@ from nnsos.analysis.result import AnalysisResult
 from nnsos.poly.polynomial import Polynomial
 from nnsos.problem import Problem
 from nnsos.report import plots
+
+
+CERTIFICATE_FILE = "certificate.json.gz"
+"""Where a large certificate is written, beside ``result.json``."""
+INLINE_CERTIFICATE_BYTES = 2_000_000
+"""Certificates up to this size (compact JSON) stay inside ``result.json``."""
 
 
 def jsonable(obj):
@@ -37,15 +46,51 @@ def jsonable(obj):
 
 
 def result_document(result: AnalysisResult, problem: Problem) -> dict:
-    """The ``result.json`` document of a run (JSON-ready)."""
-    return jsonable({"problem": problem.name, "description": problem.description,
-                     "states": list(problem.loop.state_names), "source": problem.source, **result.to_dict()})
+    """The ``result.json`` document of a run (JSON-ready).
+
+    The certificate is taken as it is: :mod:`nnsos.check.serialize` builds it from Python numbers and lists
+    (converting it element by element took longer than the solve on 64-neuron networks), and it is present only
+    for a certified result, whose numbers are finite; :func:`dumps` refuses anything else.
+    """
+    data = result.to_dict()
+    certificate = data.pop("certificate", None)
+    doc = jsonable({"problem": problem.name, "description": problem.description,
+                    "states": list(problem.loop.state_names), "source": problem.source, **data})
+    if certificate is not None:
+        doc["certificate"] = certificate
+    return doc
+
+
+def _numpy_value(obj: object) -> object:
+    """``json`` hook: numpy scalars and arrays as Python values."""
+    if isinstance(obj, (np.ndarray, np.generic)):
+        return obj.tolist()
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+def dumps(data: object, **kwargs: Any) -> str:
+    """JSON text of a result document; non-finite numbers (which :func:`jsonable` writes as strings) are an error."""
+    return json.dumps(data, default=_numpy_value, allow_nan=False, **kwargs)
 
 
 def write_json(result: AnalysisResult, problem: Problem, path: Path) -> dict:
-    """Write ``result.json`` and return the dictionary written."""
+    """Write ``result.json`` and return the dictionary written.
+
+    A certificate larger than :data:`INLINE_CERTIFICATE_BYTES` (as compact JSON) goes to
+    :data:`CERTIFICATE_FILE` beside it, gzip-compressed JSON that any program can read, and ``result.json`` names
+    that file with its SHA-256 (``nnsos check`` reads it back, :func:`nnsos.io.documents.load_result`).
+    """
     data = result_document(result, problem)
-    path.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+    side = path.parent / CERTIFICATE_FILE
+    side.unlink(missing_ok=True)  # a stale certificate of an earlier run in the same folder
+    if "certificate" in data:
+        blob = dumps(data["certificate"], separators=(",", ":")).encode("utf-8")
+        if len(blob) > INLINE_CERTIFICATE_BYTES:
+            packed = gzip.compress(blob, compresslevel=6, mtime=0)
+            side.write_bytes(packed)
+            data = {**data, "certificate": {"file": CERTIFICATE_FILE, "format": "gzip-compressed JSON",
+                                            "sha256": hashlib.sha256(packed).hexdigest(), "json_bytes": len(blob)}}
+    path.write_text(dumps(data, indent=2) + "\n", encoding="utf-8")
     return data
 
 
