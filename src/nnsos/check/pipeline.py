@@ -117,6 +117,13 @@ def _checks(claim: Claim, sim_report: SimulationReport | None, bound: dict | Non
             "simulation": sim_report.to_dict() if sim_report else None}
 
 
+def _solves(claim: Claim) -> list[dict]:
+    """Per program behind the claim: the solver's status and iteration count and the seconds of assembly,
+    presolve and solve (``result.json`` ``solves``)."""
+    return [{"certificate": p.label, "status": p.solution.status.value, "iterations": int(p.solution.result.iterations),
+             **{k: float(v) for k, v in p.solution.timing.items()}} for p in claim.proofs]
+
+
 def conclude(claim: Claim, sim: Simulation, solver: str, started: float | None = None) -> AnalysisResult:
     """Check, bind, simulate and decide a claim (see the module docstring); the one source of GAS and LAS.
 
@@ -163,7 +170,7 @@ def conclude(claim: Claim, sim: Simulation, solver: str, started: float | None =
               "conditions": [{"statement": text, "holds": bool(holds)} for text, holds in claim.conditions]}
     result = AnalysisResult(verdict, reason, claim.method, solver, claim.solver_status,
                             _checks(claim, sim_report, bound), timing, claim.sizes,
-                            extra={"claim": stated, **claim.extra}, proofs=list(claim.proofs))
+                            extra={"claim": stated, "solves": _solves(claim), **claim.extra}, proofs=list(claim.proofs))
     if result.certified and claim.lyapunov is not None:
         result.certificate = certificates
         result.lyapunov, result.lyapunov_vars = claim.sets.unshift(_in_dz(claim.lyapunov, claim.sets))
