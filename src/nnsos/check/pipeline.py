@@ -121,7 +121,7 @@ def _solves(claim: Claim) -> list[dict]:
     """Per program behind the claim: the solver's status and iteration count and the seconds of assembly,
     presolve and solve (``result.json`` ``solves``)."""
     return [{"certificate": p.label, "status": p.solution.status.value, "iterations": int(p.solution.result.iterations),
-             **{k: float(v) for k, v in p.solution.timing.items()}} for p in claim.proofs]
+             "timing": {k: float(v) for k, v in p.solution.timing.items()}} for p in claim.proofs]
 
 
 def conclude(claim: Claim, sim: Simulation, solver: str, started: float | None = None) -> AnalysisResult:
