@@ -85,8 +85,8 @@ def _run(problem, method: Optional[str], solver: str, out: Optional[Path], time_
     colour = "green" if result.certified else "yellow"
     console.print(f"verdict [bold {colour}]{result.verdict}[/bold {colour}]: {result.reason}", soft_wrap=True)
     for line in result.summary()[1:]:
-        details.print(f"  {line}")
-    details.print(f"  wrote {path}, {out / 'report.md'} ({time.perf_counter() - t0:.2f}s)")
+        details.print(f"  {line}", soft_wrap=True)
+    details.print(f"  wrote {path}, {out / 'report.md'} ({time.perf_counter() - t0:.2f}s)", soft_wrap=True)
     if mode == "json":
         json_line({"event": "result", "problem": problem.name, "method": result.analysis.method,
                    "verdict": result.verdict, "reason": result.reason, "certified": result.certified,
