@@ -135,18 +135,18 @@ class Result:
     def V(self) -> Any:
         """The Lyapunov function as a sympy expression in the states (and lifted neuron outputs, see
         ``json["lifting"]``), or ``None`` when not certified."""
-        data = self.json
-        return _sympy(data["lyapunov"]) if "lyapunov" in data else None
+        a = self.analysis  # what result.json writes as "lyapunov", without building the whole document
+        return _sympy(a.lyapunov.to_dict(a.lyapunov_vars)) if a.certified and a.lyapunov is not None else None
 
     @property
     def region(self) -> Any:
         """The certified region as a sympy relation ``p(x) <= level`` (local verdicts), else ``None``."""
         import sympy
 
-        data = self.json
-        if "region" not in data:
+        a = self.analysis
+        if not a.certified or a.region is None or a.region_level is None:
             return None
-        return sympy.Le(_sympy(data["region"]), float(data["region"]["level"]), evaluate=False)
+        return sympy.Le(_sympy(a.region.to_dict(a.region_vars)), float(a.region_level), evaluate=False)
 
     def plot(self) -> Any:
         """The phase portrait with ``V``'s level sets and the certified region (2-state loops): a matplotlib
@@ -197,10 +197,8 @@ class Result:
         rows = [("verdict", f"<b>{self.verdict}</b>"), ("reason", html.escape(self.reason)),
                 ("method", f"{self.analysis.method} ({self.analysis.solver}, {self.analysis.solver_status})"),
                 ("time", f"{self.analysis.timing.get('total_s', 0.0):.2f} s")]
-        if self.V is not None:
-            rows.append(("V", html.escape(str(self.V))[:2000]))
-        if self.region is not None:
-            rows.append(("region", html.escape(str(self.region))[:2000]))
+        rows += [(name, html.escape(str(value))[:2000]) for name, value in (("V", self.V), ("region", self.region))
+                 if value is not None]
         body = "".join(f"<tr><th style='text-align:left'>{k}</th><td style='text-align:left'>{v}</td></tr>"
                        for k, v in rows)
         return f"<table><caption>nnsos: {html.escape(self.problem.name)}</caption>{body}</table>"

@@ -241,7 +241,7 @@ class _Allowed:
         if not polys:
             return np.zeros((0, FILTER_POINTS)), np.zeros((0, FILTER_POINTS))
         vals = np.array([q(self.points) for q in polys])
-        absolute = np.array([Polynomial(q.exps, np.abs(q.coefs), check=False)(np.abs(self.points)) for q in polys])
+        absolute = np.array([q.abs_coefs()(np.abs(self.points)) for q in polys])
         return vals, absolute
 
     def _products_like(self, p: Polynomial) -> list[Polynomial]:
