@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 import scipy.linalg as la
+from tamper import bump_multiplied
 
 from nnsos.analysis.local_two_step import LocalOptions, build_local_sdp
 from nnsos.analysis.sequential_sdp import FixedMultipliers, Previous, build_problem_a, build_problem_b
@@ -53,14 +54,6 @@ def _bind(cert: dict, loop: NeuralLoop) -> dict:
     return bind_certificate(cert, loop, region=region(), claimed=[])
 
 
-def _mul_nodes(node: dict, acc: list) -> list:
-    if node["op"] == "mul":
-        acc.append(node)
-    for child in node.get("terms", []) + ([node["term"]] if "term" in node else []):
-        _mul_nodes(child, acc)
-    return acc
-
-
 def test_genuine_certificate_is_bound(local_cert):
     rep = _bind(local_cert, sat_loop())
     assert rep["ok"], rep["reason"]
@@ -91,18 +84,14 @@ def _changed_g(cert: dict, in_entry: bool, in_tree: bool, delta: float = 0.05) -
     old = copy.deepcopy(g2)
     if in_entry:
         g2["coefficients"][0] += delta
-    if in_tree:
-        for con in bad["constraints"]:
-            for node in _mul_nodes(con["expr"], []):
-                exps = [row[:old["nvars"]] for row in node["poly"]["exponents"]]  # g embedded in xi (reduced)
-                if exps == old["exponents"] and node["poly"]["coefficients"] == old["coefficients"]:
-                    node["poly"]["coefficients"][0] += delta
+    if in_tree:  # g embedded in xi (reduced) matches too
+        assert sum(bump_multiplied(con["expr"], old, delta) for con in bad["constraints"]) > 0
     return bad
 
 
 @pytest.mark.parametrize("in_entry,in_tree,why", [(True, True, "g[2] differs from the loop's"),
                                                   (True, False, "g[2] differs from the loop's"),
-                                                  (False, True, "mul node decrease")])
+                                                  (False, True, "node decrease")])
 def test_changed_constraint_rejected(local_cert, in_entry, in_tree, why):
     rep = _bind(_changed_g(local_cert, in_entry, in_tree), sat_loop())
     assert not rep["ok"] and why in rep["reason"], rep["reason"]

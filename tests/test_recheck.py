@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from problem_library import x_with_grams
+from tamper import bump_multiplied
 
 from nnsos.sos.certificate import check_certificate
 from nnsos.check.identity import check_identity
@@ -64,8 +65,12 @@ def _tampered(src: Path, dst: Path, edit) -> Path:
 
 
 def _grams(node: dict, acc: list) -> list:
+    """Every Gram leaf, and every member of a ``gram_times`` family as ``{"block", "Q"}`` (its ``Q`` the
+    node's own list, so that editing it edits the certificate)."""
     if node["op"] == "gram":
         acc.append(node["gram"])
+    if node["op"] == "gram_times":
+        acc += [{"block": b, "Q": q} for b, q in zip(node["blocks"], node["Q"])]
     for child in node.get("terms", []) + ([node["term"]] if "term" in node else []):
         _grams(child, acc)
     return acc
@@ -320,18 +325,13 @@ def test_changed_constraint_polynomial_rejected(sat_result, tmp_path, in_entry):
         old = copy.deepcopy(cert["loop"]["g"][k])
         if in_entry:
             cert["loop"]["g"][k]["coefficients"][0] += 0.05
-        stack = [c["expr"] for c in cert["constraints"]]
-        while stack:
-            node = stack.pop()
-            stack += node.get("terms", []) + ([node["term"]] if "term" in node else [])
-            if node["op"] == "mul" and node["poly"] == old:
-                node["poly"]["coefficients"][0] += 0.05
+        assert sum(bump_multiplied(c["expr"], old, 0.05) for c in cert["constraints"]) > 0
 
     bad = _tampered(sat_result[0], tmp_path / "g.json", edit)
     rep = recheck(json.loads(bad.read_text()), samples=2000, starts=3, rebuild=rebuild)
     assert rep["verdict"] == "rejected"
     why = rep["loop_binding"]["local_sdp"]["binding"]["reason"]
-    assert ("differs from the loop's" if in_entry else "mul node decrease") in why, why
+    assert ("differs from the loop's" if in_entry else "node decrease") in why, why
 
 
 IQC_YAML = """\

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import yaml
 
-from nnsos.analysis.multipliers import pair_products
+from nnsos.analysis.multipliers import pair_batch
 from nnsos.analysis.options import (GlobalOptions, IQCOptions, LocalOptions, ModelOptions, SequentialOptions, Settings,
                                     file_fields, options_model, settings_table_markdown)
 from nnsos.analysis.reduced import sg_terms
@@ -178,7 +178,7 @@ def test_schema_defaults_are_the_methods_defaults():
         (0.1, 1.0, 1e-3, 15, 2, "quadratic", 0, 2, False, FAMILIES, 10_000, 30, 0)  # the paper's Algorithm 1
     assert all(getattr(seq, k) is None for k in ("time_budget_s", "pairs_keep", "ls_tol", "initial_P", "bounds_box"))
     # the builders' own defaults agree with the schema
-    assert inspect.signature(pair_products).parameters["which"].default == GlobalOptions().products
+    assert inspect.signature(pair_batch).parameters["which"].default == GlobalOptions().products
     assert inspect.signature(sg_terms).parameters["max_factors"].default == LocalOptions().max_factors
     build = inspect.signature(build_loop_sets).parameters
     assert {k: build[k].default for k in ModelOptions.model_fields} == ModelOptions().model_dump()

@@ -14,9 +14,9 @@ import pytest
 
 from nnsos.analysis.sequential_sdp import build_problem_a
 from nnsos.check.binding import bind_certificate
-from nnsos.check.identity import gram_poly, read_gram
+from nnsos.check.identity import gram_poly, read_batch, read_gram
 from nnsos.check.recheck import recheck
-from nnsos.check.serialize import certificate_to_dict, poly_from_dict, poly_to_dict
+from nnsos.check.serialize import batch_to_dict, certificate_to_dict, poly_from_dict, poly_to_dict
 from nnsos.check.theorems import linear_terms
 from nnsos.examples import get_example
 from nnsos.models.activations import Saturation
@@ -249,7 +249,16 @@ def test_bisection_sublevel_slack_dropped_rejected(tmp_path):
 
 def _free_sign(node: dict, nvars: int) -> dict:
     """An inequality's SOS multiplier ``mul(gram, g)`` with the Gram leaf replaced by a linear leaf of free sign
-    spelling out the same polynomial (the identity's value is unchanged, so it stays proven)."""
+    spelling out the same polynomial (the identity's value is unchanged, so it stays proven). From a
+    ``gram_times`` family the first member is taken out and forged that way."""
+    if node["op"] == "gram_times":
+        polys = read_batch(node["polys"], "polys")
+        rest = polys.take(range(1, len(polys)))
+        family = {**node, "blocks": node["blocks"][1:], "Q": node["Q"][1:], "polys": batch_to_dict(rest),
+                  "factors": None if node["factors"] is None else node["factors"][1:]}
+        first = {"op": "mul", "poly": poly_to_dict(polys[0]),
+                 "term": {"op": "gram", "gram": {"block": node["blocks"][0], "basis": node["basis"], "Q": node["Q"][0]}}}
+        return {"op": "sum", "terms": [family, _free_sign(first, nvars)]}
     basis, q = read_gram(node["term"]["gram"], nvars, "sigma")
     p = gram_poly(basis, q)
     leaf = {"op": "linear", "exponents": p.exps.tolist(), "scale": [1.0] * p.nterms, "values": p.coefs.tolist(),
@@ -258,7 +267,7 @@ def _free_sign(node: dict, nvars: int) -> dict:
 
 
 def _sos_times_inequality(nd: dict, sign: float) -> bool:
-    return nd["op"] == "mul" and sign < 0 and nd["term"].get("op") == "gram"
+    return sign < 0 and (nd["op"] == "mul" and nd["term"].get("op") == "gram" or nd["op"] == "gram_times")
 
 
 @pytest.mark.parametrize("key,label", [("msd", "decrease"), ("sat_local", "local_sdp")])

@@ -64,8 +64,9 @@ def _progress_mode(quiet: bool, log_json: bool) -> str:
 
 
 def _run(problem, method: Optional[str], solver: str, out: Optional[Path], time_limit: Optional[float],
-         mode: str) -> None:
-    """Verify a problem through the Python API (:func:`nnsos.api.verify`), save it, print the summary."""
+         mode: str, profile: bool = False) -> None:
+    """Verify a problem through the Python API (:func:`nnsos.api.verify`), save it, print the summary (and with
+    ``profile`` the table of :func:`print_profile`, also appended to ``report.md``)."""
     from nnsos.api import verify
     from nnsos.problem import METHODS
     from nnsos.report.progress import json_line, progress_sink
@@ -87,11 +88,91 @@ def _run(problem, method: Optional[str], solver: str, out: Optional[Path], time_
     for line in result.summary()[1:]:
         details.print(f"  {line}", soft_wrap=True)
     details.print(f"  wrote {path}, {out / 'report.md'} ({time.perf_counter() - t0:.2f}s)", soft_wrap=True)
+    if profile:
+        a = result.analysis
+        print_profile({"solves": a.extra.get("solves", []), "timing": a.timing, "sdp": a.sdp}, out / "report.md")
     if mode == "json":
         json_line({"event": "result", "problem": problem.name, "method": result.analysis.method,
                    "verdict": result.verdict, "reason": result.reason, "certified": result.certified,
                    "result_file": str(path)})
     raise typer.Exit(0 if result.certified else 1)
+
+
+PROFILE_COLUMNS = (("certificate", "SDP"), ("status", "status"), ("iterations", "iter"), ("s_per_iteration", "s/iter"),
+                   ("assemble_s", "asm s"), ("presolve_s", "pre s"), ("facial_removed", "facial cut"),
+                   ("solve_s", "solver s"), ("refine_s", "refine s"), ("rows", "rows"), ("psd_scalars", "PSD scalars"))
+"""``(key, header)`` of the ``--profile`` table; ``facial cut`` counts the monomials facial reduction removed."""
+
+
+def _number(value: object) -> str:
+    """A recorded number for the profile table: seconds to 3 decimals (1 from 10 s on), ``-`` when not recorded."""
+    if value is None:
+        return "-"
+    if isinstance(value, float):
+        return f"{value:.3f}" if abs(value) < 10 else f"{value:.1f}"
+    return str(value)
+
+
+def profile_rows(doc: dict) -> list[dict[str, str]]:
+    """One row per entry of a result document's ``solves`` (formatted, ``-`` where a number is not recorded).
+
+    Each entry has ``certificate``, ``status``, ``iterations`` and ``timing`` (``assemble_s``, ``presolve_s``,
+    ``solve_s``, ``refine_s``); ``rows`` and ``psd_scalars`` come from an entry's ``sizes`` (``n_eq``, ``psd_blocks``) and the
+    facial reduction's count from its ``facial_reduction`` (``removed_monomials``) where the entry records them.
+    """
+    from nnsos.bench.common import psd_scalars
+
+    rows = []
+    for entry in doc.get("solves") or []:
+        timing, sizes = entry.get("timing") or {}, entry.get("sizes") or {}
+        iterations, solve_s = entry.get("iterations"), timing.get("solve_s")
+        blocks = sizes.get("psd_blocks")
+        values = {"certificate": entry.get("certificate"), "status": entry.get("status"), "iterations": iterations,
+                  "s_per_iteration": solve_s / iterations if iterations and solve_s is not None else None,
+                  "assemble_s": timing.get("assemble_s"), "presolve_s": timing.get("presolve_s"),
+                  "facial_removed": (entry.get("facial_reduction") or {}).get("removed_monomials"),
+                  "solve_s": solve_s, "refine_s": timing.get("refine_s"), "rows": sizes.get("n_eq"),
+                  "psd_scalars": psd_scalars(blocks) if blocks is not None else None}
+        rows.append({key: _number(values[key]) for key, _ in PROFILE_COLUMNS})
+    return rows
+
+
+def profile_totals(doc: dict) -> str:
+    """The run's build/solve/check/total seconds (``timing``), their overhead ratio ``(build + check) / solve`` and
+    the size of the main program as built (``sdp``), in one line."""
+    from nnsos.bench.common import psd_scalars
+    from nnsos.bench.scaling import overhead_ratio
+
+    timing, sdp = doc.get("timing") or {}, doc.get("sdp") or {}
+    blocks = sdp.get("psd_blocks")
+    spent = ", ".join(f"{k[:-2]} {_number(timing.get(k))} s" for k in ("build_s", "solve_s", "check_s", "total_s"))
+    return (f"run: {spent}; (build+check)/solve {_number(overhead_ratio(timing))}; main program as built: "
+            f"{_number(len(blocks) if blocks is not None else None)} PSD blocks, "
+            f"{_number(psd_scalars(blocks) if blocks is not None else None)} PSD scalars, "
+            f"{_number(sdp.get('n_eq'))} rows, {_number(sdp.get('n_vars'))} variables")
+
+
+def print_profile(doc: dict, report: Path | None = None) -> None:
+    """``--profile``: the table of :func:`profile_rows` and the line of :func:`profile_totals` on stderr; with
+    ``report``, both appended to that Markdown file as a section ``Profile``."""
+    from rich import box
+    from rich.table import Table
+
+    from nnsos.bench.common import markdown_table
+
+    rows, totals = profile_rows(doc), profile_totals(doc)
+    table = Table(title="SDPs solved", title_justify="left", box=box.SIMPLE_HEAD, padding=0,
+                  pad_edge=False)
+    for key, header in PROFILE_COLUMNS:  # headers break at spaces; fold, never truncate, so that no digit is hidden
+        table.add_column(header.replace(" ", "\n"), justify="left" if key in ("certificate", "status") else "right",
+                         overflow="fold", no_wrap=key == "certificate")
+    for row in rows:
+        table.add_row(*(row[key] for key, _ in PROFILE_COLUMNS))
+    console.print(table)
+    console.print(totals, markup=False, highlight=False, soft_wrap=True)
+    if report is not None and report.exists():
+        section = f"\n## Profile\n\n{markdown_table(rows, list(PROFILE_COLUMNS))}\n\n{totals}\n"
+        report.write_text(report.read_text(encoding="utf-8") + section, encoding="utf-8")
 
 
 METHOD = typer.Option(None, help="global | local | local-sdp-only | reduced | sequential | iqc")
@@ -104,6 +185,9 @@ DEBUG = typer.Option(False, help="show tracebacks")
 QUIET = typer.Option(False, "--quiet", help="no progress and no summary: only the verdict line (stderr)")
 LOG_JSON = typer.Option(False, "--log-json", help="progress as JSON lines on stdout, then one line "
                         '{"event": "result", "verdict", "reason", "result_file", ...}; human text stays on stderr')
+PROFILE = typer.Option(False, "--profile", help="after the run, a table of every SDP solved (status, iterations, "
+                       "assembly/presolve/solver seconds) and the run's build/solve/check totals (stderr; also "
+                       "appended to report.md)")
 
 
 @app.command()
@@ -111,14 +195,14 @@ LOG_JSON = typer.Option(False, "--log-json", help="progress as JSON lines on std
 def verify(problem_file: Path = typer.Argument(..., help="problem YAML file"), method: Optional[str] = METHOD,
            solver: str = SOLVER, out: Optional[Path] = OUT, time_limit: Optional[float] = TIME_LIMIT,
            max_memory: Optional[str] = MAX_MEMORY, quiet: bool = QUIET, log_json: bool = LOG_JSON,
-           debug: bool = DEBUG) -> None:
+           profile: bool = PROFILE, debug: bool = DEBUG) -> None:
     """Verify the closed loop described by a problem file."""
     mode = _progress_mode(quiet, log_json)
     _set_max_memory(max_memory)
     from nnsos.io.problem_file import load_problem
 
     problem = load_problem(problem_file)
-    _run(problem, method, solver, out, time_limit, mode)
+    _run(problem, method, solver, out, time_limit, mode, profile)
 
 
 @app.command()
@@ -129,7 +213,7 @@ def example(name: Optional[str] = typer.Argument(None, help="example name (see -
                                                   "(e.g. pendulum_yin --variant relu32)"),
             method: Optional[str] = METHOD, solver: str = SOLVER, out: Optional[Path] = OUT,
             time_limit: Optional[float] = TIME_LIMIT, max_memory: Optional[str] = MAX_MEMORY,
-            quiet: bool = QUIET, log_json: bool = LOG_JSON, debug: bool = DEBUG) -> None:
+            quiet: bool = QUIET, log_json: bool = LOG_JSON, profile: bool = PROFILE, debug: bool = DEBUG) -> None:
     """Run a built-in example from the paper."""
     mode = _progress_mode(quiet, log_json)
     _set_max_memory(max_memory)
@@ -139,7 +223,7 @@ def example(name: Optional[str] = typer.Argument(None, help="example name (see -
         for key, text in describe().items():
             print(f"{key:16s} {text}")
         raise typer.Exit(0)
-    _run(get_example(f"{name}_{variant}" if variant else name), method, solver, out, time_limit, mode)
+    _run(get_example(f"{name}_{variant}" if variant else name), method, solver, out, time_limit, mode, profile)
 
 
 @app.command()
@@ -208,10 +292,16 @@ def batch(spec: str = typer.Argument(..., help="a folder of problem YAML files, 
     raise typer.Exit(0 if all(r["verdict"] in ("GAS", "LAS") for r in rows) else 1)
 
 
-def _networks(spec: str) -> tuple[tuple[int, ...], ...]:
-    """``"2x5,3x8"`` (layers x width) or ``"16-8"`` (widths) -> hidden layer widths per network."""
-    out = []
+def _networks(spec: str) -> tuple[tuple[int, ...] | str, ...]:
+    """``"2x5,3x8"`` (layers x width) or ``"16-8"`` (widths) -> hidden layer widths per network; names of
+    :data:`nnsos.bench.scaling.NAMED_ROWS` (``relu32_global``) stay names."""
+    from nnsos.bench.scaling import NAMED_ROWS
+
+    out: list[tuple[int, ...] | str] = []
     for item in (s.strip() for s in spec.split(",") if s.strip()):
+        if item in NAMED_ROWS:
+            out.append(item)
+            continue
         try:
             if "x" in item:
                 layers, width = (int(v) for v in item.split("x"))
@@ -219,7 +309,8 @@ def _networks(spec: str) -> tuple[tuple[int, ...], ...]:
             else:
                 widths = tuple(int(v) for v in item.split("-"))
         except ValueError:
-            raise NNSOSError(f"--networks: expected items like 2x16 or 16-8, got {item!r}") from None
+            raise NNSOSError(f"--networks: expected items like 2x16 or 16-8 or one of {', '.join(NAMED_ROWS)}, "
+                             f"got {item!r}") from None
         if not widths or min(widths) < 1:
             raise NNSOSError(f"--networks: every layer needs at least one neuron, got {item!r}")
         out.append(widths)
@@ -230,7 +321,8 @@ def _networks(spec: str) -> tuple[tuple[int, ...], ...]:
 @_reported
 def bench(suites: str = typer.Option("build,scaling,reductions", help="comma-separated: build, scaling, reductions"),
           out: Path = typer.Option(Path("results/bench"), help="output folder for bench.json and bench.md"),
-          networks: str = typer.Option("2x5,2x10,2x16,2x32,3x8", help="scaling networks (layers x width)"),
+          networks: str = typer.Option("2x5,2x10,2x16,2x32,3x8", help="scaling networks (layers x width), "
+                                        "and whole-run rows by name: relu32_global"),
           budget: float = typer.Option(420.0, help="Algorithm 1 wall-clock budget per network, seconds"),
           debug: bool = DEBUG) -> None:
     """Benchmarks: build time against SumOfSquares.py, scaling with network size, reductions on/off."""

@@ -15,14 +15,15 @@ from __future__ import annotations
 
 import numpy as np
 
-from nnsos.analysis.multipliers import (accumulate, free_times, identity_degree, lyapunov_basis, pair_products,
-                                        sos_times)
+from nnsos.analysis.multipliers import (accumulate, free_times, identity_degree, lyapunov_basis, pair_batch,
+                                        sos_times_all)
 from nnsos.analysis.options import GlobalOptions
 from nnsos.analysis.claim import Claim, Proof, SearchClock
 from nnsos.analysis.progress import Emitter, ProgressFn
 from nnsos.models.semialgebraic import LoopSets, require_unbounded
 from nnsos.poly.affine import AffinePoly
 from nnsos.poly.basis import monomial_count, monomials
+from nnsos.poly.batch import PolyBatch
 from nnsos.poly.polynomial import Polynomial
 from nnsos.sos.program import SOSProgram
 
@@ -38,8 +39,11 @@ def build_global_program(sets: LoopSets, opts: GlobalOptions) -> tuple[SOSProgra
     lhs = v - v_next - xsq
     target = identity_degree(lhs)
     prog.reserve_block(monomial_count(sets.nz, target // 2, 1), "decrease")  # size guard, before the identity
-    ineqs = list(sets.g) + [p for _, _, p in pair_products(sets.g, opts.products)]
-    terms = [sos_times(prog, gi, target, name=f"sigma_g{i}") for i, gi in enumerate(ineqs)]
+    pairs, products = pair_batch(sets.g, sets.nz, opts.products)
+    names = [f"sigma_g{i}" for i in range(len(sets.g))] + [f"sigma_g{i}g{j}" for i, j in pairs]
+    factors = [(i,) for i in range(len(sets.g))] + pairs
+    terms: list[AffinePoly | None] = list(sos_times_all(prog, PolyBatch.of(list(sets.g), sets.nz).concat(products),
+                                                        target, names, factors=factors))
     terms += [free_times(prog, hk, target, min_degree=2, name=f"p_h{k}") for k, hk in enumerate(sets.h)]
     identity = lhs - accumulate(terms, prog)
     prog.add_sos(identity, monomials(sets.nz, target // 2, 1), "decrease")

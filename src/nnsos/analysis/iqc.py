@@ -31,13 +31,14 @@ from __future__ import annotations
 import numpy as np
 
 from nnsos.analysis.claim import Claim, Proof, SearchClock
-from nnsos.analysis.multipliers import accumulate, free_times, pair_products, remainder_basis, sos_times
+from nnsos.analysis.multipliers import accumulate, free_times, pair_batch, remainder_basis, sos_times_all
 from nnsos.analysis.options import IQCOptions
 from nnsos.analysis.progress import Emitter, ProgressFn
 from nnsos.errors import InputError
 from nnsos.models.semialgebraic import LoopSets
 from nnsos.poly.affine import AffinePoly
 from nnsos.poly.basis import monomials
+from nnsos.poly.batch import PolyBatch
 from nnsos.poly.polynomial import Polynomial
 from nnsos.sos.program import SOSProgram
 
@@ -58,14 +59,18 @@ def _form(p: Polynomial, degree: int) -> bool:
     return p.nterms > 0 and bool(np.all(p.exps.sum(axis=1) == degree))
 
 
-def quadratic_constraints(sets: LoopSets, pairs: bool) -> list[Polynomial]:
+def quadratic_constraints(sets: LoopSets, pairs: bool) -> tuple[PolyBatch, list[tuple[int, ...]]]:
     """The inequalities of ``sets`` that are quadratic forms in ``dz``, and with ``pairs`` the products of its
-    linear forms (the quadratic constraints a constant multiplier can use in a quadratic identity)."""
-    out = [g for g in sets.g if _form(g, 2)]
+    linear forms (the quadratic constraints a constant multiplier can use in a quadratic identity), with the
+    indices in ``sets.g`` of the factors of each."""
+    quad = [i for i, g in enumerate(sets.g) if _form(g, 2)]
+    out = PolyBatch.of([sets.g[i] for i in quad], sets.nz)
+    factors: list[tuple[int, ...]] = [(i,) for i in quad]
     if pairs:
-        linear = [g for g in sets.g if _form(g, 1)]
-        out += [p for _, _, p in pair_products(linear, "linear")]
-    return out
+        linear = [i for i, g in enumerate(sets.g) if _form(g, 1)]
+        ij, products = pair_batch([sets.g[i] for i in linear], sets.nz)
+        out, factors = out.concat(products), factors + [(linear[a], linear[b]) for a, b in ij]
+    return out, factors
 
 
 def _successor_check(sets: LoopSets) -> None:
@@ -104,8 +109,9 @@ def build_qc_program(sets: LoopSets, pairs: bool, box_hi: np.ndarray | None = No
     zv = Polynomial.variables(nz)
     xsq = sum((zv[i] * zv[i] * margin for i in range(n)), Polynomial.zero(nz))
     lhs = v - v.compose(list(sets.xplus) + zv[n:]) - xsq
-    terms = [sos_times(prog, g, 2, no_constant=False, name=f"lambda_g{i}")
-             for i, g in enumerate(quadratic_constraints(sets, pairs))]
+    quadratic, factors = quadratic_constraints(sets, pairs)
+    terms: list[AffinePoly | None] = list(sos_times_all(prog, quadratic, 2, [f"lambda_g{i}" for i in range(len(factors))],
+                                                        no_constant=False, factors=factors))
     terms += [free_times(prog, h, 2, min_degree=2, name=f"p_h{k}") for k, h in enumerate(sets.h)]
     identity = lhs - accumulate(terms, prog)
     prog.add_sos(identity, remainder_basis(identity, nz, 2, 1), "decrease")
@@ -212,7 +218,7 @@ def search_iqc(sets: LoopSets, opts: IQCOptions, solver: str = "clarabel", solve
         claim.region_level = level
         area = float(np.pi / np.sqrt(np.linalg.det(p_cert / level))) if sets.n == 2 else None
         claim.extra["iqc"] = {"P": (p_cert / level).tolist(), "ellipse": "x^T P x <= 1", "ellipse_area": area,
-                              "constraints": len(quadratic_constraints(sets, opts.pairs)), "half_widths": hi.tolist()}
+                              "constraints": len(quadratic_constraints(sets, opts.pairs)[1]), "half_widths": hi.tolist()}
         claim.summary = f"quadratic-constraint ellipsoid ({opts.logdet_steps} log-det steps)"
     claim.timing = clock.timing()
     return claim

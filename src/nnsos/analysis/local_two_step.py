@@ -19,7 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from nnsos.analysis.multipliers import accumulate, free_times, identity_degree, remainder_basis, sos_times
+from nnsos.analysis.multipliers import (accumulate, free_times, identity_degree, remainder_basis, sos_times,
+                                        sos_times_all)
 from nnsos.analysis.options import LocalOptions
 from nnsos.analysis.progress import Emitter, ProgressFn
 from nnsos.analysis.claim import Claim, Proof, SearchClock
@@ -38,7 +39,7 @@ def _embed_state(p: Polynomial, nz: int) -> Polynomial:
 
 
 def _ineq_terms(prog: SOSProgram, g: list[Polynomial], target: int, prefix: str) -> list[AffinePoly | None]:
-    return [sos_times(prog, gi, target, no_constant=False, name=f"{prefix}{i}") for i, gi in enumerate(g)]
+    return list(sos_times_all(prog, g, target, [f"{prefix}{i}" for i in range(len(g))], no_constant=False))
 
 
 def _lyapunov(prog: SOSProgram, sets: LoopSets, opts: LocalOptions, succ: SuccessorSets | None
@@ -71,7 +72,7 @@ def build_local_sdp(sets: LoopSets, opts: LocalOptions, reduced: bool = False) -
     g = (succ.g + succ.g_plus) if succ else list(sets.g)
     h = (succ.h + succ.h_plus) if succ else list(sets.h)
     qs = [q.embed(nv, list(range(q.nvars))) for q in opts.q]
-    terms = [sos_times(prog, gi, target, name=f"sigma_g{i}") for i, gi in enumerate(g)]
+    terms: list[AffinePoly | None] = list(sos_times_all(prog, g, target, [f"sigma_g{i}" for i in range(len(g))]))
     terms += [sos_times(prog, qi, target, name=f"sigma_q{i}") for i, qi in enumerate(qs)]
     terms += [free_times(prog, hk, target, min_degree=2, name=f"p_h{k}") for k, hk in enumerate(h)]
     identity = lhs - accumulate(terms, prog)

@@ -6,9 +6,10 @@ target degree ``D`` so that no multiplier creates a monomial the remainder canno
 
 * :func:`sos_times` -- ``sigma(z) g(z)`` with ``sigma`` SOS of degree ``<= D - deg g`` (``sigma^{Delta V}_ineq``);
   ``no_constant`` drops the constant monomial from ``sigma``'s basis, which is required when the identity
-  is tight at the equilibrium and ``g`` is strictly positive there;
+  is tight at the equilibrium and ``g`` is strictly positive there; :func:`sos_times_all` builds a whole
+  family of them at once;
 * :func:`free_times` -- ``p(z) h(z)`` with ``p`` free of degree ``<= D - deg h`` (``p^{Delta V}_eq``);
-* :func:`pair_products` -- the products ``g_i g_j`` (Schmuedgen-type terms, paper's remark on products).
+* :func:`pair_batch` -- the products ``g_i g_j`` (Schmuedgen-type terms, paper's remark on products).
 
 :func:`identity_degree` reads ``D`` off the terms of an identity (so it includes ``V(x+)``, whose degree is
 ``deg V`` times :func:`successor_degree`); builders plan every multiplier against it.
@@ -22,6 +23,7 @@ import numpy as np
 
 from nnsos.poly.affine import AffinePoly
 from nnsos.poly.basis import monomials, newton_prune
+from nnsos.poly.batch import PolyBatch
 from nnsos.poly.polynomial import Polynomial
 from nnsos.sos.program import SOSProgram
 
@@ -29,6 +31,11 @@ from nnsos.sos.program import SOSProgram
 def zero_expr(prog: SOSProgram) -> AffinePoly:
     """The zero affine polynomial in the program's variables."""
     return AffinePoly.from_poly(Polynomial.zero(prog.nvars), prog.ndec)
+
+
+def _sigma_degrees(target_degree: int, g_degree: int, g_at_zero: bool, no_constant: bool) -> tuple[int, int]:
+    """``(low, top)`` monomial degrees of ``sigma`` in ``sigma * g`` (empty when ``top < low``)."""
+    return (1 if no_constant and g_at_zero else 0), (target_degree - g_degree) // 2
 
 
 def sos_times(prog: SOSProgram, g: Polynomial, target_degree: int, variables: Sequence[int] | None = None,
@@ -39,13 +46,48 @@ def sos_times(prog: SOSProgram, g: Polynomial, target_degree: int, variables: Se
     constant multiplier would put a constant into an identity that is tight there). Returns ``None`` when no
     monomial fits the degree budget.
     """
-    top = (target_degree - g.degree) // 2
-    low = 1 if no_constant and g.coefficient([0] * g.nvars) != 0 else 0
+    low, top = _sigma_degrees(target_degree, g.degree, g.coefficient([0] * g.nvars) != 0, no_constant)
     if top < low:
         return None
-    basis = monomials(prog.nvars, top, low, variables)
-    sigma, _ = prog.sos_poly(basis, name)
+    sigma, _ = prog.sos_poly(monomials(prog.nvars, top, low, variables), name)
     return sigma * g
+
+
+def sos_times_all(prog: SOSProgram, gs: PolyBatch | Sequence[Polynomial], target_degree: int, names: Sequence[str],
+                  variables: Sequence[int] | None = None, no_constant: bool = True,
+                  factors: Sequence[tuple[int, ...]] | None = None) -> list[AffinePoly]:
+    """``sum_i sigma_i g_i`` for a whole family, each ``sigma_i`` planned as in :func:`sos_times`: the ``g_i``
+    whose multipliers share a basis become one batch (:meth:`~nnsos.sos.program.SOSProgram.sos_times_batch`),
+    so the build does no work per multiplier. Returns one term per batch; ``factors`` (per ``g_i``, the loop
+    inequalities it is the product of) is passed on as the binding's hint."""
+    batch = gs if isinstance(gs, PolyBatch) else PolyBatch.of(gs, prog.nvars)
+    if len(batch) == 0:
+        return []
+    row_degree = batch.exps.sum(axis=1, dtype=np.int64)
+    owner = batch.owner
+    degree = np.zeros(len(batch), dtype=np.int64)
+    np.maximum.at(degree, owner, row_degree)
+    at_zero = np.zeros(len(batch), dtype=bool)
+    at_zero[owner[row_degree == 0]] = True
+    plans = [_sigma_degrees(target_degree, int(d), bool(z), no_constant) for d, z in zip(degree, at_zero)]
+    out = []
+    for low, top in sorted(set(plans)):
+        idx = [i for i, plan in enumerate(plans) if plan == (low, top)]
+        if top >= low:
+            out.append(prog.sos_times_batch(monomials(prog.nvars, top, low, variables), batch.take(idx),
+                                            [names[i] for i in idx], None if factors is None else [factors[i] for i in idx]))
+    return out
+
+
+def pair_batch(g: Sequence[Polynomial], nvars: int, which: str = "linear") -> tuple[list[tuple[int, int]], PolyBatch]:
+    """The products ``g_i g_j`` (``i < j``) -- ``"none"``, ``"linear"`` (both factors of degree 1) or ``"all"`` --
+    as index pairs and one :class:`PolyBatch` (built vectorised, with narrow exponents: on a 64-neuron loop the
+    thousands of products are the bulk of a program's data; Schmuedgen-type terms, paper's remark on products)."""
+    if which == "none":
+        return [], PolyBatch.of([], nvars)
+    idx = [i for i, gi in enumerate(g) if which == "all" or gi.degree == 1]
+    pairs = list(combinations(idx, 2))
+    return pairs, PolyBatch.of(list(g), nvars).products(pairs)
 
 
 def free_times(prog: SOSProgram, h: Polynomial, target_degree: int, variables: Sequence[int] | None = None,
@@ -62,14 +104,6 @@ def free_times(prog: SOSProgram, h: Polynomial, target_degree: int, variables: S
         return None
     p = prog.free_poly(monomials(prog.nvars, top, low, variables), name)
     return p * h
-
-
-def pair_products(g: Sequence[Polynomial], which: str = "linear") -> list[tuple[int, int, Polynomial]]:
-    """Products ``g_i g_j`` (``i < j``): ``"none"``, ``"linear"`` (both factors of degree 1) or ``"all"``."""
-    if which == "none":
-        return []
-    idx = [i for i, gi in enumerate(g) if which == "all" or gi.degree == 1]
-    return [(i, j, g[i] * g[j]) for i, j in combinations(idx, 2)]
 
 
 def even(degree: int) -> int:

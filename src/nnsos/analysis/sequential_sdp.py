@@ -45,8 +45,8 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
-from nnsos.analysis.multipliers import (accumulate, even, free_times, identity_degree, pair_products,
-                                        remainder_basis, sos_times, successor_degree)
+from nnsos.analysis.multipliers import (accumulate, even, free_times, identity_degree, pair_batch, remainder_basis,
+                                        sos_times, sos_times_all, successor_degree)
 from nnsos.analysis.reductions import Reductions
 from nnsos.models.semialgebraic import LoopSets
 from nnsos.poly.affine import AffinePoly
@@ -242,32 +242,34 @@ def add_identities(prog: SOSProgram, sets: LoopSets, v: AffinePoly, sigma_q: Mul
     dq = _times_q(m_v, q)
     target = identity_degree(lhs, dq)
     terms: list[AffinePoly | None] = [dq]
+    singles = [(i,) for i in range(len(sets.g))]
     if "sos_times_g" in shape.families:
-        terms += [sos_times(prog, gi, target, mult, name=f"sigma_g{i}") for i, gi in enumerate(sets.g)]
+        terms += sos_times_all(prog, sets.g, target, [f"sigma_g{i}" for i in range(len(sets.g))], mult, factors=singles)
     eq_dec = shape.eq_degree + plan.decrease_excess()
     terms += [free_times(prog, hk, min(target, hk.degree + eq_dec), mult, name=f"p_h{k}")
               for k, hk in enumerate(sets.h)]
-    products = pair_products(sets.g, "linear") if "g_pairs" in shape.families else []
-    products = [p for p in products if pairs is None or p[:2] in pairs]
+    ij, products = pair_batch(sets.g, prog.nvars, "linear" if "g_pairs" in shape.families else "none")
+    kept = [k for k, p in enumerate(ij) if pairs is None or p in pairs]
+    ij, products = [ij[k] for k in kept], products.take(kept)
     pair_blocks: dict[tuple[int, int], list[int]] = {}
 
-    def pair_term(i: int, j: int, gij: Polynomial, degree: int, name: str, no_constant: bool) -> AffinePoly | None:
-        first = len(prog.blocks)
-        term = sos_times(prog, gij, degree, mult, no_constant=no_constant, name=f"{name}_g{i}g{j}")
-        pair_blocks.setdefault((i, j), []).extend(range(first, len(prog.blocks)))
-        return term
+    def pair_terms(degree: int, name: str, no_constant: bool) -> list[AffinePoly]:
+        first, names = len(prog.blocks), [f"{name}_g{i}g{j}" for i, j in ij]
+        out = sos_times_all(prog, products, degree, names, mult, no_constant=no_constant, factors=ij)
+        ids = {blk.name: blk.id for blk in prog.blocks[first:]}
+        for pair, nm in zip(ij, names):
+            pair_blocks.setdefault(pair, []).extend([ids[nm]] if nm in ids else [])
+        return out
 
-    pair_dec = min(target, PAIR_DEGREE + plan.decrease_excess())
-    terms += [pair_term(i, j, gij, pair_dec, "sigma", True) for i, j, gij in products]
+    terms += pair_terms(min(target, PAIR_DEGREE + plan.decrease_excess()), "sigma", True)
     _remainder(prog, lhs - accumulate(terms, prog), "decrease", shape.reductions)
     bar_lhs = q_next - _times_q(m_q, q)
     tb = identity_degree(bar_lhs)
     eq_inv = shape.eq_degree + plan.invariance_excess()
-    bterms: list[AffinePoly | None] = [sos_times(prog, gi, tb, mult, no_constant=False, name=f"mu_g{i}")
-                                       for i, gi in enumerate(sets.g)]
+    bterms: list[AffinePoly | None] = list(sos_times_all(prog, sets.g, tb, [f"mu_g{i}" for i in range(len(sets.g))],
+                                                         mult, no_constant=False, factors=singles))
     bterms += [free_times(prog, hk, min(tb, hk.degree + eq_inv), mult, name=f"r_h{k}") for k, hk in enumerate(sets.h)]
-    bterms += [pair_term(i, j, gij, min(tb, PAIR_DEGREE + plan.invariance_excess()), "mu", False)
-               for i, j, gij in products]
+    bterms += pair_terms(min(tb, PAIR_DEGREE + plan.invariance_excess()), "mu", False)
     _remainder(prog, bar_lhs - accumulate(bterms, prog), "invariance", shape.reductions)
     if sets.valid_box is not None:
         lo, hi = sets.valid_box

@@ -21,8 +21,12 @@ def check_suites(suites: tuple[str, ...]) -> None:
 
 
 def run_suite(suites: tuple[str, ...], out_dir: Path, budget_s: float = 420.0,
-              networks: tuple[tuple[int, ...], ...] | None = None, progress: Callable[[str], None] = print) -> dict:
-    """Run the named suites in order; writes ``out_dir/bench.json`` and ``out_dir/bench.md``."""
+              networks: tuple[tuple[int, ...] | str, ...] | None = None,
+              progress: Callable[[str], None] = print) -> dict:
+    """Run the named suites in order; writes ``out_dir/bench.json`` and ``out_dir/bench.md``.
+
+    ``networks`` are the scaling suite's rows: hidden layer widths, or names of
+    :data:`nnsos.bench.scaling.NAMED_ROWS` (default :data:`nnsos.bench.scaling.NETWORKS`)."""
     check_suites(suites)
     result: dict = {"machine": {"python": platform.python_version(), "processor": platform.machine(),
                                 "cpus": __import__("os").cpu_count()}, "suites": {}}

@@ -20,6 +20,8 @@ the certificate. Two independent checks tie them to the loop rebuilt from scratc
       ``sigma_i g_i``, ``tau_i g_i``, the pair products ``g_i g_j`` and the ``S_g`` products of the reduced
       parameterisation;
     * one of its equalities (``h``, ``h_plus``): ``p_k h_k``;
+    * each polynomial ``P_k`` of a ``gram_times`` node (a family of SOS multipliers), by the same rules
+      (:meth:`_Allowed.batch_problem`, which checks the node's ``factors`` hints for all ``k`` at once);
     * a stated region polynomial ``q_i`` of the problem (``Q = {q >= 0}``, local methods);
     * ``c - f`` for a constant ``c`` and a claimed polynomial ``f``: the certified ``V`` (``gamma - V`` of the
       two-step method's sublevel step) or region polynomial ``sigma_q`` (``alpha - sigma_q`` of Algorithm 1's
@@ -55,12 +57,13 @@ from typing import Iterator, Sequence
 import numpy as np
 
 from nnsos.check.graph import sample_graph
-from nnsos.check.identity import Unsound, tree_value
+from nnsos.check.identity import Unsound, read_batch, tree_value
 from nnsos.check.serialize import poly_from_dict
 from nnsos.check.theorems import TemplateData, template_problems
 from nnsos.errors import InputError
 from nnsos.models.loop import NeuralLoop
 from nnsos.models.semialgebraic import LoopSets, SuccessorSets, build_loop_sets, with_successor
+from nnsos.poly.batch import PolyBatch
 from nnsos.poly.polynomial import Polynomial
 
 EPS = float(np.finfo(float).eps)
@@ -227,6 +230,8 @@ class _Allowed:
         self.points = np.random.default_rng(FILTER_SEED).uniform(-2.0, 2.0, size=(FILTER_POINTS, nvars))
         self.values, self.bounds = self._values(self.ineqs)
         self.products: dict[bytes, list[Polynomial]] = {}  # inequalities and their products only: >= 0
+        self.ineq_batch: PolyBatch | None = None
+        self.batch_cache: dict[int, str] = {}  # gram_times node id -> batch_problem
         self.eqs = [q for q in (_fit(p, nvars) for p in eqs) if q is not None]
         self.eq_index: dict[bytes, list[Polynomial]] = {}
         for p in self.eqs:
@@ -273,6 +278,36 @@ class _Allowed:
             self.products[exact] = found
         return self.products[exact]
 
+    def batch_problem(self, node: dict) -> str:
+        """``""`` when every polynomial ``P_k`` of a ``gram_times`` node is one :meth:`why_not` accepts or an
+        equality (the node's Gram matrices are proven PSD by the identity check); else what the first bad one is.
+
+        A node's ``factors`` hint (``P_k`` is the product of the loop inequalities ``factors[k]``) is checked for
+        all ``k`` at once: the products are multiplied out from the rebuilt inequalities and compared with
+        ``P_k`` to the rounding bound of :func:`difference`. Polynomials whose hint is absent or does not hold
+        go through :meth:`why_not` one by one. The hint only selects; the exact comparison decides."""
+        key = id(node)
+        if key not in self.batch_cache:
+            polys = read_batch(node["polys"], "gram_times.polys")
+            ok = np.zeros(len(polys), dtype=bool)
+            hints = node.get("factors")
+            if isinstance(hints, list) and len(hints) == len(polys) and self.ineqs:
+                valid = [k for k, f in enumerate(hints) if isinstance(f, list) and 1 <= len(f) <= self.max_factors
+                         and all(isinstance(i, int) and 0 <= i < len(self.ineqs) for i in f)]
+                if valid:
+                    if self.ineq_batch is None:
+                        self.ineq_batch = PolyBatch.of(self.ineqs, self.nvars)
+                    prods = self.ineq_batch.products([hints[k] for k in valid])
+                    ok[valid] = polys.take(valid).agree(prods, REL_ROUND, ABS_ROUND)
+            why = ""
+            for k in np.flatnonzero(~ok):
+                p = polys[int(k)]
+                if not self.is_equality(p) and (why := self.why_not(p)):
+                    why = f"its polynomial {int(k)} is {why}"
+                    break
+            self.batch_cache[key] = why
+        return self.batch_cache[key]
+
     def is_equality(self, p: Polynomial) -> bool:
         """``p`` is one of the loop's equalities (up to the rounding bound), looked up by its monomials."""
         return any(difference(p, h)[1] for h in self.eq_index.get(_key(p), []))
@@ -291,6 +326,8 @@ class _Allowed:
         op = node.get("op")
         if op == "gram":
             return ""
+        if op == "gram_times":
+            return self.batch_problem(node)
         if op == "linear":
             return "" if node.get("nonneg") and all(node["nonneg"]) else "a multiplier of free sign"
         if op == "mul":
@@ -331,6 +368,9 @@ class _Allowed:
                 stack.append(nd["term"])
             elif op == "mul" and self.is_inequality_product(poly_from_dict(nd["poly"])):
                 stack.append(nd["term"])
+            elif op == "gram_times":
+                if why := self.batch_problem(nd):
+                    return f"a gram_times family whose {why.removeprefix('its ')}"
             elif op == "const":
                 p = poly_from_dict(nd["poly"])
                 if p.nterms and (p.degree > 0 or p.coefs.min() < 0):
@@ -428,6 +468,11 @@ def bind_certificate(cert: dict, loop: NeuralLoop, region: Sequence[Polynomial] 
                 why = allowed.why_not(poly_from_dict(node["poly"]))
                 if why:
                     problems.append(f"mul node {path}: its polynomial is {why}")
+            elif node["op"] == "gram_times":
+                out["mul_nodes"] += len(node["blocks"])
+                why = allowed.batch_problem(node)
+                if why:
+                    problems.append(f"gram_times node {path}: {why}")
             elif node["op"] == "product":
                 out["mul_nodes"] += 1
                 why = allowed.factor_problem(node["factor"])

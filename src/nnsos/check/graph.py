@@ -11,6 +11,7 @@ import numpy as np
 
 from nnsos.check.serialize import poly_from_dict
 from nnsos.models.loop import NeuralLoop
+from nnsos.poly.batch import PolyBatch
 from nnsos.poly.polynomial import Polynomial
 
 GRAPH_RTOL = 1e-8  # sample tolerance, relative to the magnitudes summed in an evaluation (see sample_graph)
@@ -37,15 +38,14 @@ def _true_lift(loop: NeuralLoop, names: Sequence[str], n: int, x: np.ndarray) ->
 
 def _excess(polys: Sequence[Polynomial], pts: np.ndarray, target: np.ndarray | None, sign: str) -> np.ndarray:
     """Violation per sample and polynomial, in units of its tolerance (> 1 is a violation)."""
-    out = np.zeros((pts.shape[0], len(polys)))
-    apts = np.abs(pts)
-    for k, p in enumerate(polys):
-        val, mag = p(pts), p.abs_coefs()(apts)
-        ref = 0.0 if target is None else target[:, k]
-        tol = GRAPH_RTOL * (1.0 + mag + np.abs(ref))
-        bad = -val if sign == ">=" else np.abs(val - ref)
-        out[:, k] = bad / tol
-    return out
+    if not polys:
+        return np.zeros((pts.shape[0], 0))
+    batch = PolyBatch.of(polys, pts.shape[1])
+    val, mag = batch.values(pts), batch.with_coefs(np.abs(batch.coefs)).values(np.abs(pts))
+    ref = 0.0 if target is None else target[:, : len(polys)]
+    tol = GRAPH_RTOL * (1.0 + mag + np.abs(ref))
+    bad = -val if sign == ">=" else np.abs(val - ref)
+    return bad / tol
 
 
 def sample_graph(cert: dict, loop: NeuralLoop, n_samples: int = 10_000, seed: int = 0,

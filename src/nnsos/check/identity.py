@@ -19,11 +19,12 @@ re-implemented:
 """
 from __future__ import annotations
 
-from typing import Iterable
+from typing import Iterable, Sequence
 
 import numpy as np
 
 from nnsos.errors import InputError
+from nnsos.poly.batch import PolyBatch
 from nnsos.poly.polynomial import Polynomial
 
 EPS = float(np.finfo(float).eps)
@@ -60,6 +61,20 @@ def read_poly(d: dict, where: str) -> Polynomial:
     return Polynomial.from_terms(_exps(d["exponents"], n, where), read_floats(d["coefficients"], where), nvars=n)
 
 
+def read_batch(d: dict, where: str) -> PolyBatch:
+    """A polynomial batch ``{"nvars", "offsets", "monomials", "index", "coefficients"}`` (polynomial ``k`` is the
+    terms ``offsets[k]:offsets[k+1]``, term ``t`` is ``coefficients[t]`` times monomial ``monomials[index[t]]``),
+    each polynomial's terms normalised as :func:`read_poly` does."""
+    n = int(d["nvars"])
+    table, coefs = _exps(d["monomials"], n, f"{where}.monomials"), read_floats(d["coefficients"], where)
+    index, offsets = np.asarray(d["index"], dtype=np.int64), np.asarray(d["offsets"], dtype=np.int64)
+    if offsets.ndim != 1 or offsets.size < 1 or offsets[0] != 0 or np.any(np.diff(offsets) < 0) or (
+            offsets[-1] != coefs.size or index.shape != coefs.shape or np.any(index < 0) or np.any(index >= len(table))):
+        raise InputError(f"result.json: {where}: offsets, index, monomials and coefficients do not match")
+    return PolyBatch.from_terms(n, index, coefs, np.repeat(np.arange(offsets.size - 1), np.diff(offsets)),
+                                offsets.size - 1, table=table)
+
+
 def gram_poly(basis: np.ndarray, q: np.ndarray) -> Polynomial:
     s, n = basis.shape
     return Polynomial.from_terms((basis[:, None, :] + basis[None, :, :]).reshape(s * s, n), q.ravel(), nvars=n)
@@ -85,6 +100,26 @@ def _live_min_eig(q: np.ndarray) -> tuple[np.ndarray, float]:
     (zero rows and columns add nothing to ``nu^T Q nu``; ``Q`` is PSD iff the rest is)."""
     live = np.flatnonzero(np.any(q != 0, axis=1))
     return live, float(np.linalg.eigvalsh(q[np.ix_(live, live)])[0]) if live.size else 0.0
+
+
+def _proven_psd(qs: Sequence[np.ndarray] | np.ndarray) -> tuple[list[float], list[bool]]:
+    """Per Gram matrix, the smallest eigenvalue of its live rows and whether ``lambda_min - eig_err >= 0``
+    (matrices without zero rows in one batched ``eigvalsh`` per size, the others one by one)."""
+    lams, proven = [0.0] * len(qs), [True] * len(qs)
+    by_size: dict[int, list[int]] = {}
+    for i, q in enumerate(qs):
+        if np.all(np.any(q != 0, axis=1)):
+            by_size.setdefault(q.shape[0], []).append(i)
+        else:
+            live, lam = _live_min_eig(q)
+            lams[i], proven[i] = lam, not (live.size and lam - _eig_err(q) < 0)
+    for s, idx in by_size.items():
+        stack = np.stack([qs[i] for i in idx])
+        mins = np.linalg.eigvalsh(stack)[:, 0]
+        errs = 2.0 * s * EPS * np.linalg.norm(stack.reshape(len(idx), -1), axis=1)
+        for i, lam, err in zip(idx, mins, errs):
+            lams[i], proven[i] = float(lam), bool(lam - err >= 0)
+    return lams, proven
 
 
 def _ones(p: Polynomial) -> Polynomial:
@@ -121,6 +156,7 @@ class _Evaluator:
     def __init__(self, nvars: int, where: str) -> None:
         self.nvars, self.where = nvars, where
         self.grams: list[tuple[str, np.ndarray, np.ndarray]] = []
+        self.batches: list[tuple[list[str], np.ndarray]] = []
         self.negative_values: list[str] = []
 
     def run(self, node: dict) -> tuple[Polynomial, Polynomial, Polynomial]:
@@ -141,11 +177,25 @@ class _Evaluator:
             basis, q = read_gram(g, self.nvars, f"{self.where}.gram[{g.get('block')}]")
             self.grams.append((str(g.get("block")), basis, q))
             return gram_poly(basis, q), gram_poly(basis, np.abs(q)), gram_poly(basis, (q != 0) * 1.0)
+        if op == "gram_times":  # sum_k (nu^T Q_k nu) P_k, vectorised over k
+            where = f"{self.where}.gram_times"
+            basis = _exps(node["basis"], self.nvars, f"{where}.basis")
+            q = read_floats(node["Q"], f"{where}.Q")
+            polys = read_batch(node["polys"], f"{where}.polys")
+            blocks = [str(b) for b in node["blocks"]]
+            s, count = basis.shape[0], len(polys)
+            if q.shape != (count, s, s) or len(blocks) != count or polys.nvars != self.nvars:
+                raise InputError(f"result.json: {where}: expected {count} Gram matrices {s}x{s}, {count} block names and "
+                                 f"polynomials in {self.nvars} variables")
+            asym = float(np.abs(q - q.transpose(0, 2, 1)).max(initial=0.0))
+            if asym > 0:
+                raise Unsound(f"{where}: Gram matrix is not symmetric (asymmetry {asym:.3g})")
+            self.batches.append((blocks, q))
+            return (polys.gram_times(basis, q), polys.with_coefs(np.abs(polys.coefs)).gram_times(basis, np.abs(q)),
+                    polys.with_coefs(np.ones(polys.coefs.size)).gram_times(basis, (q != 0) * 1.0))
         if op == "sum":
-            out = [Polynomial.zero(self.nvars)] * 3
-            for t in node["terms"]:
-                out = [a + b for a, b in zip(out, self.run(t))]
-            return _triple(out)
+            parts = [self.run(t) for t in node["terms"]]
+            return _triple(Polynomial.sum_all([p[i] for p in parts], self.nvars) for i in range(3))
         if op == "scale":
             f = float(read_floats(node["factor"], self.where))
             v, m, k = self.run(node["term"])
@@ -205,11 +255,11 @@ def check_identity(con: dict, nvars: int, label: str) -> dict:
         ev = _Evaluator(nvars, where)
         value, mag, count = ev.run(con["expr"])
         problems = list(f"decision value {v} must be non-negative" for v in ev.negative_values)
-        for block, _, q in ev.grams:
-            live, lam = _live_min_eig(q)
-            out["multiplier_min_eig"] = lam if out["multiplier_min_eig"] is None else min(out["multiplier_min_eig"], lam)
-            if live.size and lam - _eig_err(q) < 0:
-                problems.append(f"Gram matrix {block} is not proven PSD (min eigenvalue {lam:.3g}; no lifting is tried)")
+        for names, qs in [([b for b, _, _ in ev.grams], [q for _, _, q in ev.grams])] + ev.batches:
+            for block, lam, proven in zip(names, *_proven_psd(qs)):
+                out["multiplier_min_eig"] = lam if out["multiplier_min_eig"] is None else min(out["multiplier_min_eig"], lam)
+                if not proven:
+                    problems.append(f"Gram matrix {block} is not proven PSD (min eigenvalue {lam:.3g}; no lifting is tried)")
         if con["kind"] == "sos":
             basis, q = read_gram(con["remainder"], nvars, f"{where}.remainder")
             value, mag = value - gram_poly(basis, q), mag + gram_poly(basis, np.abs(q))

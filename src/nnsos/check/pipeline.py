@@ -118,10 +118,17 @@ def _checks(claim: Claim, sim_report: SimulationReport | None, bound: dict | Non
 
 
 def _solves(claim: Claim) -> list[dict]:
-    """Per program behind the claim: the solver's status and iteration count and the seconds of assembly,
-    presolve and solve (``result.json`` ``solves``)."""
-    return [{"certificate": p.label, "status": p.solution.status.value, "iterations": int(p.solution.result.iterations),
-             "timing": {k: float(v) for k, v in p.solution.timing.items()}} for p in claim.proofs]
+    """Per program behind the claim: the solver's status and iteration count, the seconds of assembly, presolve,
+    solve and refinement, the size the solver saw and what facial reduction removed (``result.json`` ``solves``)."""
+    out = []
+    for p in claim.proofs:
+        info = p.solution.presolve_info
+        out.append({"certificate": p.label, "status": p.solution.status.value,
+                    "iterations": int(p.solution.result.iterations),
+                    "timing": {k: float(v) for k, v in p.solution.timing.items()},
+                    "sizes": {k: info[k] for k in ("psd_blocks", "n_eq", "n_vars") if k in info},
+                    "facial_reduction": info.get("facial_reduction")})
+    return out
 
 
 def conclude(claim: Claim, sim: Simulation, solver: str, started: float | None = None) -> AnalysisResult:

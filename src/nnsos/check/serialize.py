@@ -12,6 +12,10 @@ construction tree (:class:`~nnsos.poly.affine.Expr`) becomes nested dictionaries
                where ``values[k]`` is the decision variable and ``nonneg[k]`` says it must be ``>= 0``
 ``gram``       ``{"gram": {"block", "basis", "Q"}}``: ``nu^T Q nu`` with ``nu`` the monomials ``basis``
                (``Q`` is a multiplier's Gram matrix and must be PSD)
+``gram_times`` ``{"basis", "blocks", "Q", "polys", "factors"}``: ``sum_k (nu^T Q[k] nu) P_k`` for the batch
+               ``polys`` (:func:`batch_to_dict`); every ``Q[k]`` must be PSD; ``factors[k]`` (or ``None``)
+               names the loop inequalities ``P_k`` is claimed to be the product of (read back by
+               :func:`nnsos.check.identity.read_batch`)
 ``sum``        ``{"terms": [...]}`` (nested sums are flattened)
 ``scale``      ``{"factor": f, "term": T}``: ``f * T``
 ``mul``        ``{"poly": P, "term": T}``: ``T * P``
@@ -39,8 +43,9 @@ import numpy as np
 
 from nnsos.errors import InputError
 from nnsos.models.semialgebraic import LoopSets, SuccessorSets
-from nnsos.poly.affine import (ComposeExpr, ConstExpr, Expr, FixedGramLeaf, FunctionalExpr, GramLeaf, LinearLeaf,
-                               MulExpr, ProductExpr, ScaleExpr, SumExpr)
+from nnsos.poly.affine import (ComposeExpr, ConstExpr, Expr, FixedGramLeaf, FunctionalExpr, GramLeaf, GramTimesExpr,
+                               LinearLeaf, MulExpr, ProductExpr, ScaleExpr, SumExpr)
+from nnsos.poly.batch import PolyBatch
 from nnsos.poly.polynomial import Polynomial
 from nnsos.sos.program import SOSProgram
 
@@ -124,6 +129,14 @@ def poly_from_dict(d: dict) -> Polynomial:
         raise InputError(f"result.json: expected a polynomial {{nvars, exponents, coefficients}} ({exc})") from None
 
 
+def batch_to_dict(batch: PolyBatch) -> dict:
+    """``{"nvars", "offsets", "monomials", "index", "coefficients"}``: polynomial ``k`` is the terms
+    ``offsets[k]:offsets[k+1]``, term ``t`` the monomial ``monomials[index[t]]`` with ``coefficients[t]``."""
+    table, index = batch.indexed()
+    return {"nvars": batch.nvars, "offsets": batch.offsets.tolist(), "monomials": table.tolist(),
+            "index": index.tolist(), "coefficients": batch.coefs.tolist()}
+
+
 class _Serializer:
     """Walks construction trees of one program at one decision vector."""
 
@@ -160,6 +173,12 @@ class _Serializer:
         if isinstance(expr, FixedGramLeaf):
             return {"op": "gram", "gram": {"block": f"fixed:{expr.name}", "basis": np.asarray(expr.basis).tolist(),
                                            "Q": np.asarray(expr.q, dtype=float).tolist()}}
+        if isinstance(expr, GramTimesExpr):
+            names = ([f"fixed:{nm}" for nm in expr.names] if expr.fixed is not None
+                     else [self.blocks[b].name for b in expr.blocks])
+            return {"op": "gram_times", "basis": np.asarray(expr.basis).tolist(), "blocks": names,
+                    "Q": expr.grams(self.gram).tolist(), "polys": batch_to_dict(expr.polys),
+                    "factors": None if expr.factors is None else [list(f) for f in expr.factors]}
         if isinstance(expr, ProductExpr):
             return {"op": "product", "factor": self.node(expr.factor), "term": self.node(expr.term)}
         if isinstance(expr, SumExpr):

@@ -20,6 +20,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from nnsos.errors import PolynomialInvariantError
+from nnsos.poly.batch import PolyBatch
 from nnsos.poly.polynomial import Polynomial, monomial_images, unique_rows
 
 GramProvider = Callable[[int], np.ndarray]
@@ -105,6 +106,33 @@ class FixedGramLeaf(Expr):
         return Polynomial.from_terms(exps, q.ravel(), nvars=n)
 
 
+@dataclass(frozen=True, eq=False)
+class GramTimesExpr(Expr):
+    """``sum_k (nu^T Q_k nu) P_k``: SOS multipliers on one basis ``nu`` times fixed polynomials ``P_k``, the
+    family of thousands of multipliers as one node (evaluated by :meth:`PolyBatch.gram_times`, no loop per
+    multiplier). ``Q_k`` is Gram block ``blocks[k]``, or ``fixed[k]`` once frozen (names ``names[k]``);
+    ``factors[k]``, when given, names the loop inequalities whose product ``P_k`` is claimed to be, a hint the
+    binding checks exactly (:mod:`nnsos.check.binding`)."""
+
+    basis: np.ndarray
+    polys: PolyBatch
+    blocks: tuple[int, ...]
+    factors: tuple[tuple[int, ...], ...] | None = None
+    fixed: np.ndarray | None = None
+    names: tuple[str, ...] = ()
+
+    def grams(self, gram: GramProvider) -> np.ndarray:
+        """The ``(k, s, s)`` stack of Gram matrices."""
+        if self.fixed is not None:
+            return self.fixed
+        s = self.basis.shape[0]
+        return np.stack([gram(b) for b in self.blocks]) if self.blocks else np.zeros((0, s, s))
+
+    def evaluate(self, x, gram, mode="value"):
+        polys = self.polys if mode == "value" else self.polys.with_coefs(_num(self.polys.coefs, mode))
+        return polys.gram_times(self.basis, _num(self.grams(gram), mode))
+
+
 @dataclass(frozen=True)
 class SumExpr(Expr):
     """Sum of terms."""
@@ -112,11 +140,8 @@ class SumExpr(Expr):
     terms: tuple[Expr, ...]
 
     def evaluate(self, x, gram, mode="value"):
-        out = None
-        for t in self.terms:
-            v = t.evaluate(x, gram, mode)
-            out = v if out is None else out + v
-        return out
+        values = [t.evaluate(x, gram, mode) for t in self.terms]
+        return Polynomial.sum_all(values, values[0].nvars) if values else None
 
 
 @dataclass(frozen=True)
@@ -184,6 +209,9 @@ def _frozen(expr: Expr, x: np.ndarray, gram: GramProvider, names: dict[int, str]
         return FixedGramLeaf(expr.basis, np.array(gram(expr.block), dtype=float), names.get(expr.block, str(expr.block)))
     if isinstance(expr, LinearLeaf):
         return ConstExpr(expr.evaluate(x, gram))
+    if isinstance(expr, GramTimesExpr) and expr.fixed is None:
+        return dataclasses.replace(expr, fixed=np.array(expr.grams(gram), dtype=float),
+                                   names=tuple(names.get(b, str(b)) for b in expr.blocks))
     if isinstance(expr, SumExpr):
         return SumExpr(tuple(_frozen(t, x, gram, names) for t in expr.terms))
     if isinstance(expr, (ScaleExpr, MulExpr, ComposeExpr, FunctionalExpr, ProductExpr)):

@@ -228,6 +228,16 @@ class Polynomial:
 
     __radd__ = __add__
 
+    @staticmethod
+    def sum_all(polys: Sequence["Polynomial"], nvars: int) -> "Polynomial":
+        """The sum of ``polys`` (in ``nvars`` variables) in one merge, not one merge per term."""
+        if any(p.nvars != nvars for p in polys):
+            raise PolynomialInvariantError(f"cannot add polynomials in {sorted({p.nvars for p in polys})} variables")
+        if not polys:
+            return Polynomial.zero(nvars)
+        e, c = combine_terms(np.vstack([p.exps for p in polys]), np.concatenate([p.coefs for p in polys]))
+        return Polynomial(e, c, check=False)
+
     def __neg__(self) -> "Polynomial":
         return Polynomial(self.exps, -self.coefs, check=False)
 
@@ -386,19 +396,28 @@ def _check_invariants(exps: np.ndarray, coefs: np.ndarray) -> None:
 
 
 def monomial_values(exps: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Matrix ``M[k, i] = prod_j points[k, j] ** exps[i, j]`` of shape ``(N, m)``, by cached integer powers."""
+    """Matrix ``M[k, i] = prod_j points[k, j] ** exps[i, j]`` of shape ``(N, m)``, by cached integer powers.
+
+    Monomials of many variables usually use few of them: the product then runs over each monomial's ``r``-th
+    variable in use (``r`` up to the most any monomial uses), not over every variable."""
     n_pts, n = points.shape
-    out = np.ones((n_pts, exps.shape[0]))
-    for j in range(n):
-        col = exps[:, j]
-        top = int(col.max()) if col.size else 0
-        if top == 0:
-            continue
-        powers = np.ones((top + 1, n_pts))
-        for k in range(1, top + 1):
-            powers[k] = powers[k - 1] * points[:, j]
-        out *= powers[col].T
-    return out
+    m = exps.shape[0]
+    out = np.ones((m, n_pts))
+    if m == 0 or n == 0:
+        return out.T
+    top = int(exps.max())
+    powers = np.ones((top + 1, n, n_pts))
+    for k in range(1, top + 1):
+        powers[k] = powers[k - 1] * points.T
+    rows, cols = np.nonzero(exps)
+    rank = np.arange(rows.size) - np.searchsorted(rows, rows)  # position of each entry among its row's
+    slots = int(rank.max()) + 1 if rank.size else 0
+    var = np.zeros((slots, m), dtype=np.int64)
+    power = np.zeros((slots, m), dtype=np.int64)
+    var[rank, rows], power[rank, rows] = cols, exps[rows, cols]
+    for r in range(slots):
+        out *= powers[power[r], var[r]]
+    return out.T
 
 
 def monomial_images(exps: np.ndarray, subs: Sequence[Polynomial], nvars: int) -> list[Polynomial]:

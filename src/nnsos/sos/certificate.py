@@ -34,7 +34,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from nnsos.poly.affine import Expr, FixedGramLeaf
+from nnsos.poly.affine import Expr, FixedGramLeaf, GramTimesExpr
 from nnsos.poly.basis import contains_rows, gram_support
 from nnsos.poly.polynomial import Polynomial, unique_rows
 from nnsos.solvers.standard_form import svec_indices
@@ -117,24 +117,27 @@ def _lifted_values(program: SOSProgram, x: np.ndarray) -> tuple[np.ndarray, dict
             if np.any(seg < 0):
                 lifts[var.name] = float(-seg.min())
                 x[var.start: var.start + var.length] = np.maximum(seg, 0.0)
-    for blk in program.blocks:
-        q = blk.gram(x)
-        if not blk.remainder:
-            live = live_rows(q)
-            lam = _min_eig(q)
-            mult_min = lam if mult_min is None else min(mult_min, lam)
-            delta = _eig_err(q)
-            if live.size and lam < delta:
-                # to twice the bound: the lifted matrix stays provably PSD when it is checked again (Algorithm 1
-                # freezes it into problem B, nnsos check re-proves it)
-                t = 2.0 * delta - lam
-                q = q.copy()
-                q[live, live] += t
-                lifts[blk.name] = lifts.get(blk.name, 0.0) + t
-                rows, cols = svec_indices(blk.size)
-                diag = np.flatnonzero(rows == cols)  # svec keeps diagonal entries unscaled: x matches q exactly
-                x[blk.offset + diag[live]] += t
-        grams[blk.id] = q
+    mults = [blk for blk in program.blocks if not blk.remainder]
+    for side in sorted({blk.size for blk in mults}):  # the multipliers of one size in one batched eigvalsh
+        group = [blk for blk in mults if blk.size == side]
+        qs = np.stack([blk.gram(x) for blk in group])
+        live = np.any(qs != 0, axis=2)
+        lams = np.linalg.eigvalsh(qs)[:, 0]
+        for i in np.flatnonzero(~live.all(axis=1)):  # zero rows add nothing: the live sub-matrix decides
+            lams[i] = _min_eig(qs[i])
+        deltas = 2.0 * side * EPS * np.linalg.norm(qs.reshape(len(group), -1), axis=1)
+        mult_min = min([float(lams.min())] + ([] if mult_min is None else [mult_min]))
+        rows, cols = svec_indices(side)
+        diag = np.flatnonzero(rows == cols)  # svec keeps diagonal entries unscaled: x matches q exactly
+        for i in np.flatnonzero(live.any(axis=1) & (lams < deltas)):
+            # to twice the bound: the lifted matrix stays provably PSD when it is checked again (Algorithm 1
+            # freezes it into problem B, nnsos check re-proves it)
+            blk, t = group[i], 2.0 * deltas[i] - lams[i]
+            qs[i][live[i], live[i]] += t
+            lifts[blk.name] = lifts.get(blk.name, 0.0) + t
+            x[blk.offset + diag[live[i]]] += t
+        grams.update((blk.id, q) for blk, q in zip(group, qs))
+    grams.update((blk.id, blk.gram(x)) for blk in program.blocks if blk.remainder)
     return x, grams, lifts, mult_min
 
 
@@ -219,6 +222,8 @@ def fixed_grams(expr: Expr) -> list[FixedGramLeaf]:
         e = stack.pop()
         if isinstance(e, FixedGramLeaf):
             out.append(e)
+        if isinstance(e, GramTimesExpr) and e.fixed is not None:
+            out += [FixedGramLeaf(e.basis, q, nm) for q, nm in zip(e.fixed, e.names)]
         stack.extend(getattr(e, "terms", ()))
         stack.extend(getattr(e, name) for name in ("term", "factor") if hasattr(e, name))
     return out

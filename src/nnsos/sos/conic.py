@@ -38,7 +38,7 @@ def assemble(program: SOSProgram) -> tuple[ConicData, ConicMap]:
     c, c0 = program.objective_vector()
     groups: dict[str, list[np.ndarray]] = {"free": [], "nonneg": [], "psd": []}
     for var in program.variables:
-        kind = "nonneg" if var.kind == "psd" and var.length == 1 else var.kind  # a 1x1 Gram block is a scalar >= 0
+        kind = "nonneg" if var.kind == "psd" and var.side == 1 else var.kind  # 1x1 Gram blocks are scalars >= 0
         groups[kind].append(np.arange(var.start, var.start + var.length))
     psd_sizes = [block.size for block in program.blocks if block.size > 1]
     perm = np.concatenate([np.concatenate(g) if g else np.zeros(0, int) for g in groups.values()]).astype(np.int64)

@@ -15,12 +15,15 @@ blocks. A Gram block is stored as ``svec(Q)``, the convention of the conic stand
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Sequence
 
 import numpy as np
 import scipy.sparse as sp
 
 from nnsos.errors import InputError
-from nnsos.poly.affine import AffinePoly, GramLeaf, LinearLeaf
+from nnsos.poly.affine import AffinePoly, ConstExpr, GramLeaf, GramTimesExpr, LinearLeaf
+from nnsos.poly.batch import CHUNK_ENTRIES, PolyBatch
+from nnsos.poly.polynomial import Polynomial
 from nnsos.poly.basis import normalize_basis
 from nnsos.sos.size import SizeGuard
 from nnsos.solvers.standard_form import SQRT2, smat, svec_indices
@@ -80,6 +83,7 @@ class _Var:
     start: int
     length: int
     name: str
+    side: int = 0  # "psd": the side of its Gram blocks (one block, or a batch of equal blocks)
 
 
 def live_rows(q: np.ndarray) -> np.ndarray:
@@ -118,9 +122,9 @@ class SOSProgram:
             raise InputError(f"SOSProgram: expected {self.nvars} variable names, got {len(self.names)}")
 
     # ------------------------------------------------------------------ decision variables
-    def _new(self, kind: str, length: int, name: str) -> int:
+    def _new(self, kind: str, length: int, name: str, side: int = 0) -> int:
         start = self.ndec
-        self.variables.append(_Var(kind, start, length, name))
+        self.variables.append(_Var(kind, start, length, name, side))
         self.ndec += length
         return start
 
@@ -147,7 +151,7 @@ class SOSProgram:
         if s == 0:
             raise InputError(f"Gram block {name!r}: empty monomial basis")
         self.size_guard.add_block(s, name)  # before the block's affine polynomial exists (ProgramTooLarge)
-        start = self._new("psd", s * (s + 1) // 2, name)
+        start = self._new("psd", s * (s + 1) // 2, name, s)
         block = GramBlock(len(self.blocks), name, basis, start, remainder)
         self.blocks.append(block)
         rows, cols = svec_indices(s)
@@ -161,6 +165,48 @@ class SOSProgram:
     def sos_poly(self, basis: np.ndarray, name: str = "sigma") -> tuple[AffinePoly, GramBlock]:
         """An SOS polynomial ``nu^T Q nu`` with ``Q`` PSD on ``basis``; returns the polynomial and its block."""
         return self._gram(basis, name, remainder=False)
+
+    def sos_times_batch(self, basis: np.ndarray, polys: PolyBatch, names: Sequence[str],
+                        factors: Sequence[tuple[int, ...]] | None = None) -> AffinePoly:
+        """``sum_k sigma_k P_k`` for SOS multipliers ``sigma_k = nu^T Q_k nu`` on one ``basis``, built at once:
+        one Gram block per ``P_k`` (named ``names[k]``, contiguous in ``x``), one sparse matrix and one merge
+        (no Python loop per multiplier), and one :class:`GramTimesExpr` node for the checks.
+
+        Parameters
+        ----------
+        basis
+            Monomials ``nu`` shared by every multiplier.
+        polys
+            The fixed polynomials ``P_k``.
+        names
+            Block names, one per polynomial.
+        factors
+            Optional hint per polynomial: the indices of the loop inequalities it is the product of.
+        """
+        basis = normalize_basis(basis)
+        s, k = basis.shape[0], len(polys)
+        if s == 0 or k == 0 or len(names) != k or (factors is not None and len(factors) != k):
+            raise InputError(f"sos_times_batch: {k} polynomials, {len(names)} names, {s} basis monomials")
+        self.size_guard.add_blocks(s, names)
+        nsvec = s * (s + 1) // 2
+        start = self._new("psd", k * nsvec, names[0], s)
+        first = len(self.blocks)
+        self.blocks.extend(GramBlock(first + i, nm, basis, start + i * nsvec, False) for i, nm in enumerate(names))
+        batch = polys
+        rows, cols = svec_indices(s)
+        pair, scale = basis[rows] + basis[cols], np.where(rows == cols, 1.0, SQRT2)
+        owner, pieces = batch.owner, []
+        step = max(1, CHUNK_ENTRIES // (nsvec * max(1, self.nvars)))
+        for lo in range(0, owner.size, step):  # terms in chunks: temporaries of bounded size
+            sl = slice(lo, lo + step)
+            exps = (batch.exps[sl].astype(np.int64)[:, None, :] + pair[None, :, :]).reshape(-1, self.nvars)
+            col = (start + owner[sl, None] * nsvec + np.arange(nsvec)[None, :]).ravel()
+            pieces.append(AffinePoly.from_leaf(exps, col, (batch.coefs[sl, None] * scale[None, :]).ravel(), self.ndec,
+                                               ConstExpr(Polynomial.zero(self.nvars))))
+        total = pieces[0] if len(pieces) == 1 else AffinePoly.sum(pieces)
+        expr = GramTimesExpr(basis, batch, tuple(range(first, first + k)),
+                             None if factors is None else tuple(tuple(f) for f in factors))
+        return AffinePoly(total.exps, total.A, total.b, expr)
 
     # ------------------------------------------------------------------ constraints
     def _check_space(self, expr: AffinePoly, what: str) -> None:

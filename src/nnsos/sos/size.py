@@ -46,6 +46,7 @@ import os
 import re
 import resource
 from dataclasses import dataclass, field
+from typing import Sequence
 
 from nnsos.errors import InputError, ProgramTooLarge
 
@@ -170,13 +171,19 @@ class SizeGuard:
 
     def add_block(self, side: int, name: str) -> None:
         """Count a new Gram block of side ``side`` (releasing a reservation of that name) and check."""
-        self.reserved.pop(name, None)
+        self.add_blocks(side, [name])
+
+    def add_blocks(self, side: int, names: Sequence[str]) -> None:
+        """Count one Gram block of side ``side`` per name (releasing their reservations), then check once."""
+        for name in names:
+            self.reserved.pop(name, None)
         k = side * (side + 1) // 2
-        self.blocks += 1
+        self.blocks += len(names)
         self.largest = max(self.largest, side)
-        self.psd_scalars += k
-        self.hessian_entries += k * k
-        self.check(f"at block {name!r}, {side}x{side}")
+        self.psd_scalars += k * len(names)
+        self.hessian_entries += k * k * len(names)
+        where = f"block {names[0]!r}" if len(names) == 1 else f"{len(names)} blocks {names[0]!r}..{names[-1]!r}"
+        self.check(f"at {where}, {side}x{side}")
 
     def reserve(self, side: int, name: str) -> None:
         """Count a planned block of at most ``side`` monomials until ``add_block(.., name)`` and check."""

@@ -101,7 +101,7 @@ def solve_program(program: SOSProgram, solver: str = "clarabel", **options) -> S
     refine_info: dict = {}
     if x is not None:
         x, refine_info = refine_free(program, x)
-    timing = {"assemble_s": t1 - t0, "presolve_s": t2 - t1, "solve_s": t3 - t2}
+    timing = {"assemble_s": t1 - t0, "presolve_s": t2 - t1, "solve_s": t3 - t2, "refine_s": time.perf_counter() - t3}
     info = {"dropped_rows": pmap.dropped_rows, "pinned_free": pmap.pinned_free,
             "dependent_check_skipped": pmap.dependent_check_skipped, "refinement": refine_info,
             "facial_reduction": {"rounds": fmap.rounds, "removed_monomials": fmap.removed_monomials,
