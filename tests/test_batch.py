@@ -13,7 +13,7 @@ from jsonschema import Draft202012Validator
 import nnsos.poly.batch as batch_module
 from nnsos.analysis.multipliers import sos_times, sos_times_all
 from nnsos.check.binding import bind_certificate
-from nnsos.check.identity import read_batch
+from nnsos.check.identity import gram_poly, read_batch, read_gram
 from nnsos.check.serialize import batch_to_dict
 from nnsos.examples import get_example
 from nnsos.poly.batch import PolyBatch
@@ -183,4 +183,27 @@ def test_binding_checks_every_member(msd_global, tmp_path):
     lo, hi = fam["polys"]["offsets"][k], fam["polys"]["offsets"][k + 1]
     fam["polys"]["coefficients"][lo:hi] = [-c for c in fam["polys"]["coefficients"][lo:hi]]
     rep = _bind(problem, flipped)
-    assert not rep["ok"] and "gram_times node" in rep["reason"] and f"its polynomial {k} is " in rep["reason"]
+    assert not rep["ok"] and "gram_times node" in rep["reason"] and f"its polynomial {k} is not a loop" in rep["reason"]
+
+
+def test_level_polynomial_hidden_in_a_family_rejected(msd_global, tmp_path):
+    """``c - V`` is allowed as a term of its own (where the templates and ``nnsos check`` read the level c off),
+    never as a member of a family: there it would hide a level."""
+    problem, result = msd_global
+    data = write_json(result, problem, tmp_path / "result.json")
+    cert = data["certificate"]["decrease"]
+    stack, leaf = [cert["constraints"][0]["expr"]], None
+    while stack and leaf is None:
+        nd = stack.pop()
+        leaf = nd["gram"] if nd["op"] == "gram" and nd["gram"]["block"] == "P" else None
+        stack += nd.get("terms", []) + ([nd["term"]] if "term" in nd else [])
+    v = gram_poly(*read_gram(leaf, cert["nvars"], "P"))
+    genuine = bind_certificate(cert, problem.loop, region=[], claimed=[v], label="decrease")
+    assert genuine["ok"], genuine["reason"]
+    fam = _family(cert)
+    polys = read_batch(fam["polys"], "polys")
+    members = [polys[k] for k in range(len(polys))]
+    members[0] = Polynomial.constant(cert["nvars"], 1.0) - v
+    fam["polys"] = batch_to_dict(PolyBatch.of(members, cert["nvars"]))
+    rep = bind_certificate(cert, problem.loop, region=[], claimed=[v], label="decrease")
+    assert not rep["ok"] and "its polynomial 0 is not a loop constraint or a product of them" in rep["reason"]

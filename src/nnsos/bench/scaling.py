@@ -30,7 +30,7 @@ from multiprocessing import get_context
 from pathlib import Path
 from typing import Callable, Union
 
-from nnsos.analysis.options import GlobalOptions, Settings
+from nnsos.analysis.options import GlobalOptions, SequentialOptions, Settings
 from nnsos.analysis.result import AnalysisResult
 from nnsos.bench.common import first_problem_a, fit_exponent, markdown_table, psd_scalars
 from nnsos.examples import mpc_problem
@@ -49,6 +49,13 @@ Network = Union[tuple[int, ...], str]
 
 RELU32_LABEL = "relu32 pendulum (global)"
 """The table's name of the ``relu32_global`` row."""
+
+PAPER_SEQUENTIAL = {key: SequentialOptions.model_fields[key].default for key in (
+    "sigma_q", "families", "eq_degree", "bounds_box", "initial_P", "pairs_keep", "ls_tol", "rel_tol")}
+"""Algorithm 1 as in the paper for every network of the suite: a quadratic ``sigma_q``, the default multiplier
+families, no pair products, the linearisation's ``P - A^T P A = I`` start and ``rel_tol = 1e-3`` (the MPC
+example's own tuning for its 2x5 network -- pair products, a start inside the MPC feasible set, 0.5 % searches --
+is reset, so that the rows compare sizes, not settings)."""
 
 TWO_STEP_LIMIT = 50_000
 """Largest estimated PSD scalar count of the two-step decrease SDP that the suite builds and solves."""
@@ -84,7 +91,7 @@ def run_network(hidden: tuple[int, ...], budget_s: float, epochs: int = 500, wor
                 progress: Callable[[str], None] = lambda s: None) -> dict:
     """All measurements for one network (see the module docstring)."""
     neurons = sum(hidden) + 2  # plus the two saturation neurons
-    problem = mpc_problem(epochs=epochs, hidden=hidden, sequential={"sigma_q": "quadratic", "workers": workers,
+    problem = mpc_problem(epochs=epochs, hidden=hidden, sequential={**PAPER_SEQUENTIAL, "workers": workers,
                                                                      "time_budget_s": budget_s})
     row = {"network": label(hidden), "neurons": neurons}
     step = first_problem_a(problem)

@@ -7,11 +7,12 @@ also sums, per monomial, the magnitudes of all contributions and counts them (``
 bound ``gamma_{K + 64} * |contributions|``. The soundness rule is the one of :mod:`nnsos.sos.certificate`,
 re-implemented:
 
-1. every Gram matrix inside an identity (``V``'s, the multipliers' and fixed multipliers' ``fixed:<name>``) must
-   be symmetric and *proven* PSD, ``lambda_min(Q) - eig_err(Q) >= 0`` with ``eig_err(Q) = 2 s eps ||Q||_F``
-   (here and for remainders, ``lambda_min`` of the rows that are not identically zero: zero rows add nothing to
-   ``nu^T Q nu``). Unlike the run's check, no lifting ``Q + t I`` is attempted: a multiplier that is not proven
-   PSD makes its identity unsound. Decision values marked non-negative must be ``>= 0`` (no clipping either);
+1. every Gram matrix inside an identity (``V``'s, the multipliers', one by one or in ``gram_times`` families, and
+   fixed multipliers' ``fixed:<name>``) must be symmetric and *proven* PSD, ``lambda_min(Q) - eig_err(Q) >= 0``
+   with ``eig_err(Q) = 2 s eps ||Q||_F`` (here and for remainders, ``lambda_min`` of the rows that are not
+   identically zero: zero rows add nothing to ``nu^T Q nu``). Unlike the run's check, no lifting ``Q + t I`` is
+   attempted: a multiplier that is not proven PSD makes its identity unsound. Decision values marked non-negative
+   must be ``>= 0`` (no clipping either);
 2. SOS identity ``p = nu^T Q nu``: the residual on monomials outside the remainder's Gram support must be
    within the rounding bound; inside, ``r = nu^T R nu`` (each coefficient plus its bound placed on one pair,
    diagonal preferred) and the identity is sound iff ``lambda_min(Q) - eig_err(Q) > ||R||_F``;

@@ -83,7 +83,7 @@ class TemplateData:
         The rounding-bound comparison of :mod:`nnsos.check.binding`.
     nonneg
         ``""`` when a subtracted term is non-negative on the identity's set by its tree, else what it is
-        (:meth:`nnsos.check.binding._Allowed.term_problem`).
+        (:meth:`nnsos.check.allowed.Allowed.term_problem`).
     """
 
     nvars: int
