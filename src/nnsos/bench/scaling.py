@@ -133,7 +133,14 @@ def relu32_global_problem() -> Problem:
 
 
 def _peak_rss_mb() -> float:
-    """Peak resident memory of this process, MB (``ru_maxrss`` is KiB on Linux, bytes on macOS)."""
+    """Peak resident memory of this process, MB: ``VmHWM`` of ``/proc/self/status`` where there is one (Linux
+    carries ``ru_maxrss`` over ``exec``, so a spawned worker would report its parent's peak), else ``ru_maxrss``
+    (KiB on Linux, bytes on macOS)."""
+    status = Path("/proc/self/status")
+    if status.exists():
+        for line in status.read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) * 1024 / 1e6
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return peak / 1e6 if sys.platform == "darwin" else peak * 1024 / 1e6
 

@@ -22,7 +22,7 @@ import scipy.sparse as sp
 from nnsos.errors import PolynomialInvariantError
 from nnsos.poly.polynomial import Polynomial, combine_terms, monomial_values, unique_rows
 
-CHUNK_ENTRIES = 1 << 23
+CHUNK_ENTRIES = 1 << 21
 """Exponent entries (rows times variables) materialised at once in :meth:`PolyBatch.gram_times`."""
 
 
@@ -156,9 +156,14 @@ class PolyBatch:
         """``V[j, k] = P_k(points[j])`` of shape ``(N, k)``: each distinct monomial evaluated once, then one
         sparse product (no evaluation per polynomial)."""
         table, index = self.indexed()
-        mono = monomial_values(table.astype(np.int64), np.asarray(points, dtype=float))
-        weights = sp.csr_matrix((self.coefs, (index, self.owner)), shape=(table.shape[0], len(self)))
-        return np.asarray(weights.T.dot(mono.T).T)
+        points = np.asarray(points, dtype=float)
+        weights = sp.csr_matrix((self.coefs, (index, self.owner)), shape=(table.shape[0], len(self))).T.tocsr()
+        out = np.empty((points.shape[0], len(self)))
+        step = max(1, CHUNK_ENTRIES // max(1, table.shape[0]))  # points at a time: the monomial matrix stays small
+        for lo in range(0, points.shape[0], step):
+            mono = monomial_values(table.astype(np.int64), points[lo: lo + step])
+            out[lo: lo + step] = np.asarray(weights.dot(mono.T)).T
+        return out
 
     def products(self, factors: Sequence[Sequence[int]]) -> "PolyBatch":
         """``prod_{i in factors[k]} P_i`` for each ``k``, vectorised over the factor lists of each length.
@@ -237,7 +242,7 @@ def _owned_rows(mono: np.ndarray, mono_of: np.ndarray, owner: np.ndarray) -> tup
     packed keys, not a row-wise ``np.unique``)."""
     m = max(1, mono.shape[0])
     keys, inverse = np.unique(owner.astype(np.int64) * m + mono_of, return_inverse=True)
-    return mono[keys % m], keys // m, inverse.ravel()
+    return _small(mono)[keys % m], keys // m, inverse.ravel()  # narrow before the rows are copied out
 
 
 def _combine_owned(mono: np.ndarray, mono_of: np.ndarray, coefs: np.ndarray,
