@@ -123,8 +123,8 @@ class PolyBatch:
                          np.concatenate([self.offsets, self.offsets[-1] + other.offsets[1:]]))
 
     def with_coefs(self, coefs: np.ndarray) -> "PolyBatch":
-        """The same monomials with other coefficients (e.g. magnitudes for rounding bounds); zeros are allowed
-        here, as the batch is then only read by :meth:`gram_times`."""
+        """The same monomials with other coefficients (magnitudes or ones, for rounding bounds); zeros are allowed
+        here, as such a batch is only read by :meth:`gram_times` and :meth:`values`."""
         out = object.__new__(PolyBatch)
         out.nvars, out.exps, out.coefs, out.offsets = self.nvars, self.exps, np.asarray(coefs, float), self.offsets
         return out
