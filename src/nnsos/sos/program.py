@@ -22,9 +22,9 @@ import scipy.sparse as sp
 
 from nnsos.errors import InputError
 from nnsos.poly.affine import AffinePoly, ConstExpr, GramLeaf, GramTimesExpr, LinearLeaf
+from nnsos.poly.basis import normalize_basis
 from nnsos.poly.batch import CHUNK_ENTRIES, PolyBatch
 from nnsos.poly.polynomial import Polynomial
-from nnsos.poly.basis import normalize_basis
 from nnsos.sos.size import SizeGuard
 from nnsos.solvers.standard_form import SQRT2, smat, svec_indices
 
@@ -192,19 +192,18 @@ class SOSProgram:
         start = self._new("psd", k * nsvec, names[0], s)
         first = len(self.blocks)
         self.blocks.extend(GramBlock(first + i, nm, basis, start + i * nsvec, False) for i, nm in enumerate(names))
-        batch = polys
         rows, cols = svec_indices(s)
         pair, scale = basis[rows] + basis[cols], np.where(rows == cols, 1.0, SQRT2)
-        owner, pieces = batch.owner, []
+        owner, pieces = polys.owner, []
         step = max(1, CHUNK_ENTRIES // (nsvec * max(1, self.nvars)))
         for lo in range(0, owner.size, step):  # terms in chunks: temporaries of bounded size
             sl = slice(lo, lo + step)
-            exps = (batch.exps[sl].astype(np.int64)[:, None, :] + pair[None, :, :]).reshape(-1, self.nvars)
+            exps = (polys.exps[sl].astype(np.int64)[:, None, :] + pair[None, :, :]).reshape(-1, self.nvars)
             col = (start + owner[sl, None] * nsvec + np.arange(nsvec)[None, :]).ravel()
-            pieces.append(AffinePoly.from_leaf(exps, col, (batch.coefs[sl, None] * scale[None, :]).ravel(), self.ndec,
+            pieces.append(AffinePoly.from_leaf(exps, col, (polys.coefs[sl, None] * scale[None, :]).ravel(), self.ndec,
                                                ConstExpr(Polynomial.zero(self.nvars))))
         total = pieces[0] if len(pieces) == 1 else AffinePoly.sum(pieces)
-        expr = GramTimesExpr(basis, batch, tuple(range(first, first + k)),
+        expr = GramTimesExpr(basis, polys, tuple(range(first, first + k)),
                              None if factors is None else tuple(tuple(f) for f in factors))
         return AffinePoly(total.exps, total.A, total.b, expr)
 
