@@ -17,7 +17,7 @@ target degree ``D`` so that no multiplier creates a monomial the remainder canno
 from __future__ import annotations
 
 from itertools import combinations
-from typing import Sequence
+from typing import Collection, Sequence
 
 import numpy as np
 
@@ -79,14 +79,16 @@ def sos_times_all(prog: SOSProgram, gs: PolyBatch | Sequence[Polynomial], target
     return out
 
 
-def pair_batch(g: Sequence[Polynomial], nvars: int, which: str = "linear") -> tuple[list[tuple[int, int]], PolyBatch]:
-    """The products ``g_i g_j`` (``i < j``) -- ``"none"``, ``"linear"`` (both factors of degree 1) or ``"all"`` --
-    as index pairs and one :class:`PolyBatch` (built vectorised, with narrow exponents: on a 64-neuron loop the
-    thousands of products are the bulk of a program's data; Schmuedgen-type terms, paper's remark on products)."""
+def pair_batch(g: Sequence[Polynomial], nvars: int, which: str = "linear",
+               only: Collection[tuple[int, int]] | None = None) -> tuple[list[tuple[int, int]], PolyBatch]:
+    """The products ``g_i g_j`` (``i < j``) -- ``"none"``, ``"linear"`` (both factors of degree 1) or ``"all"``,
+    restricted to the pairs ``only`` when given -- as index pairs and one :class:`PolyBatch` (built vectorised, with
+    narrow exponents: on a 64-neuron loop the thousands of products are the bulk of a program's data;
+    Schmuedgen-type terms, paper's remark on products). Only the pairs kept are multiplied out."""
     if which == "none":
         return [], PolyBatch.of([], nvars)
     idx = [i for i, gi in enumerate(g) if which == "all" or gi.degree == 1]
-    pairs = list(combinations(idx, 2))
+    pairs = [ij for ij in combinations(idx, 2) if only is None or ij in only]
     return pairs, PolyBatch.of(list(g), nvars).products(pairs)
 
 

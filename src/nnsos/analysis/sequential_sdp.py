@@ -248,9 +248,7 @@ def add_identities(prog: SOSProgram, sets: LoopSets, v: AffinePoly, sigma_q: Mul
     eq_dec = shape.eq_degree + plan.decrease_excess()
     terms += [free_times(prog, hk, min(target, hk.degree + eq_dec), mult, name=f"p_h{k}")
               for k, hk in enumerate(sets.h)]
-    ij, products = pair_batch(sets.g, prog.nvars, "linear" if "g_pairs" in shape.families else "none")
-    kept = [k for k, p in enumerate(ij) if pairs is None or p in pairs]
-    ij, products = [ij[k] for k in kept], products.take(kept)
+    ij, products = pair_batch(sets.g, prog.nvars, "linear" if "g_pairs" in shape.families else "none", pairs)
     pair_blocks: dict[tuple[int, int], list[int]] = {}
 
     def pair_terms(degree: int, name: str, no_constant: bool) -> list[AffinePoly]:

@@ -94,9 +94,11 @@ class Allowed:
         self.support = [_support(q) for q in self.ineqs]
         self.degrees = np.array([q.degree if q.nterms else 0 for q in self.ineqs], dtype=int)
         self.points = np.random.default_rng(FILTER_SEED).uniform(-2.0, 2.0, size=(FILTER_POINTS, nvars))
-        self.values, self.bounds = self._values(self.ineqs)
+        self.ineq_batch = PolyBatch.of(self.ineqs, nvars)
+        # values at the filter points, and with absolute coefficients at |points| (a scale of their rounding errors)
+        values, bounds = self.ineq_batch.values_and_magnitudes(self.points)
+        self.values, self.bounds = values.T, bounds.T
         self.products: dict[bytes, list[Polynomial]] = {}  # inequalities and their products only: >= 0
-        self.ineq_batch: PolyBatch | None = None
         self.batch_cache: dict[int, str] = {}  # gram_times node id -> batch_problem
         self.eqs = [q for q in (fit(p, nvars) for p in eqs) if q is not None]
         self.eq_index: dict[bytes, list[Polynomial]] = {}
@@ -105,15 +107,6 @@ class Allowed:
             self.eq_index.setdefault(_key(p), []).append(p)
         self.region = None if region is None else [q for q in (fit(p, nvars) for p in region) if q is not None]
         self.claimed = None if claimed is None else [q for q in (fit(p, nvars) for p in claimed) if q is not None]
-
-    def _values(self, polys: Sequence[Polynomial]) -> tuple[np.ndarray, np.ndarray]:
-        """Values of ``polys`` at :attr:`points` and the same with absolute coefficients at ``|points|`` (a scale
-        of their rounding errors), each of shape ``(len(polys), FILTER_POINTS)``."""
-        if not polys:
-            return np.zeros((0, FILTER_POINTS)), np.zeros((0, FILTER_POINTS))
-        vals = np.array([q(self.points) for q in polys])
-        absolute = np.array([q.abs_coefs()(np.abs(self.points)) for q in polys])
-        return vals, absolute
 
     def _products_like(self, p: Polynomial) -> list[Polynomial]:
         """The products of 1 to ``max_factors`` of the loop's inequalities equal to ``p``, found on demand (all
@@ -126,7 +119,7 @@ class Allowed:
             supp = _support(p)
             cand = np.array([i for i, s in enumerate(self.support) if s <= supp and 1 <= self.degrees[i] <= p.degree],
                             dtype=int)
-            (pv,), (pa,) = self._values([p])
+            pv, pa = p(self.points), p.abs_coefs()(np.abs(self.points))
             found = []
             for k in range(1, min(self.max_factors, p.degree, len(cand)) + 1):
                 every = combinations(cand.tolist(), k)
@@ -163,14 +156,12 @@ class Allowed:
                 valid = [k for k, f in enumerate(hints) if isinstance(f, list) and 1 <= len(f) <= self.max_factors
                          and all(isinstance(i, int) and 0 <= i < len(self.ineqs) for i in f)]
                 if valid:
-                    if self.ineq_batch is None:
-                        self.ineq_batch = PolyBatch.of(self.ineqs, self.nvars)
                     prods = self.ineq_batch.products([hints[k] for k in valid])
                     ok[valid] = polys.take(valid).agree(prods, REL_ROUND, ABS_ROUND)
             why = ""
             for k in np.flatnonzero(~ok):
                 p = polys[int(k)]
-                if p.nterms and not (self.is_equality(p) or self.is_loop_constraint(p) or self.is_inequality_product(p)):
+                if p.nterms and not (self.is_loop_constraint(p) or self.is_inequality_product(p)):
                     why = (f"its polynomial {int(k)} is not a loop constraint or a product of them (a family holds "
                            "only those: a c - V or region polynomial must be a term of its own)")
                     break

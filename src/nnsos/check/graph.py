@@ -41,7 +41,7 @@ def _excess(polys: Sequence[Polynomial], pts: np.ndarray, target: np.ndarray | N
     if not polys:
         return np.zeros((pts.shape[0], 0))
     batch = PolyBatch.of(polys, pts.shape[1])
-    val, mag = batch.values(pts), batch.with_coefs(np.abs(batch.coefs)).values(np.abs(pts))
+    val, mag = batch.values_and_magnitudes(pts)
     ref = 0.0 if target is None else target[:, : len(polys)]
     tol = GRAPH_RTOL * (1.0 + mag + np.abs(ref))
     bad = -val if sign == ">=" else np.abs(val - ref)

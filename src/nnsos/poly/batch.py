@@ -32,6 +32,18 @@ def _small(exps: np.ndarray) -> np.ndarray:
     return exps.astype(np.uint8 if top < 256 else np.uint16 if top < 65536 else np.int64, copy=False)
 
 
+def _offsets(sizes: np.ndarray) -> np.ndarray:
+    """Row offsets of polynomials with ``sizes`` terms each (``0``, then the running sums)."""
+    return np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+
+
+def _chunks(rows: np.ndarray, nvars: int) -> list[np.ndarray]:
+    """Consecutive groups of indices whose ``rows`` (temporary rows of ``nvars`` exponents each) start within one
+    budget of :data:`CHUNK_ENTRIES` entries: the unit of work that keeps temporaries bounded."""
+    chunk_of = (np.cumsum(rows) - rows) // max(1, CHUNK_ENTRIES // max(1, nvars))
+    return np.split(np.arange(rows.size), np.flatnonzero(np.diff(chunk_of)) + 1)
+
+
 class PolyBatch:
     """Polynomials ``P_0 .. P_{k-1}`` stored as concatenated arrays (see the module docstring).
 
@@ -66,7 +78,7 @@ class PolyBatch:
         dtype = _small(np.array([top])).dtype  # each piece narrowed before stacking: no int64 copy of them all
         exps = np.vstack([p.exps.astype(dtype) for p in polys]) if polys else np.zeros((0, nvars), dtype=dtype)
         coefs = np.concatenate([p.coefs for p in polys]) if polys else np.zeros(0)
-        return cls(nvars, exps, coefs, np.concatenate([[0], np.cumsum(sizes)]))
+        return cls(nvars, exps, coefs, _offsets(sizes))
 
     @classmethod
     def from_terms(cls, nvars: int, exps: np.ndarray, coefs: np.ndarray, owner: np.ndarray, count: int,
@@ -81,7 +93,7 @@ class PolyBatch:
             mono, inverse = unique_rows(np.asarray(table, dtype=np.int64).reshape(-1, nvars))
             mono_of = inverse[np.asarray(exps, dtype=np.int64)]
         e, c, o = _combine_owned(mono, mono_of, np.asarray(coefs, float), owner)
-        return cls(nvars, e, c, np.concatenate([[0], np.cumsum(np.bincount(o, minlength=count))]))
+        return cls(nvars, e, c, _offsets(np.bincount(o, minlength=count)))
 
     def indexed(self) -> tuple[np.ndarray, np.ndarray]:
         """``(table, index)``: the distinct monomials (grlex) and, per term, its row in the table (a compact
@@ -109,9 +121,13 @@ class PolyBatch:
     def take(self, index: Sequence[int] | np.ndarray) -> "PolyBatch":
         """The batch of the polynomials ``index`` (in that order)."""
         idx = np.asarray(index, dtype=np.int64)
+        rows = self._rows(idx)
+        return PolyBatch(self.nvars, self.exps[rows], self.coefs[rows], _offsets(self.sizes[idx]))
+
+    def _rows(self, idx: np.ndarray) -> np.ndarray:
+        """The term rows of the polynomials ``idx`` (repeats allowed), in that order."""
         sizes = self.sizes[idx]
-        rows = np.arange(int(sizes.sum())) + np.repeat(self.offsets[idx] - (np.cumsum(sizes) - sizes), sizes)
-        return PolyBatch(self.nvars, self.exps[rows], self.coefs[rows], np.concatenate([[0], np.cumsum(sizes)]))
+        return np.arange(int(sizes.sum())) + np.repeat(self.offsets[idx] - (np.cumsum(sizes) - sizes), sizes)
 
     def concat(self, other: "PolyBatch") -> "PolyBatch":
         """This batch followed by ``other``."""
@@ -124,7 +140,7 @@ class PolyBatch:
 
     def with_coefs(self, coefs: np.ndarray) -> "PolyBatch":
         """The same monomials with other coefficients (magnitudes or ones, for rounding bounds); zeros are allowed
-        here, as such a batch is only read by :meth:`gram_times` and :meth:`values`."""
+        here, as such a batch is only read by :meth:`gram_times`."""
         out = object.__new__(PolyBatch)
         out.nvars, out.exps, out.coefs, out.offsets = self.nvars, self.exps, np.asarray(coefs, float), self.offsets
         return out
@@ -155,9 +171,20 @@ class PolyBatch:
     def values(self, points: np.ndarray) -> np.ndarray:
         """``V[j, k] = P_k(points[j])`` of shape ``(N, k)``: each distinct monomial evaluated once, then one
         sparse product (no evaluation per polynomial)."""
-        table, index = self.indexed()
+        return self._evaluate(self.indexed(), self.coefs, np.asarray(points, dtype=float))
+
+    def values_and_magnitudes(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`values` at ``points``, and the same with every coefficient replaced by its magnitude at
+        ``|points|`` (per evaluation, the sum of the magnitudes of its terms: the scale of its rounding error);
+        the monomial table is built once for both."""
         points = np.asarray(points, dtype=float)
-        weights = sp.csr_matrix((self.coefs, (index, self.owner)), shape=(table.shape[0], len(self))).T.tocsr()
+        table = self.indexed()
+        return self._evaluate(table, self.coefs, points), self._evaluate(table, np.abs(self.coefs), np.abs(points))
+
+    def _evaluate(self, indexed: tuple[np.ndarray, np.ndarray], coefs: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """``sum_t coefs[t] m_t(points)`` per polynomial, for the monomial table and term index ``indexed``."""
+        table, index = indexed
+        weights = sp.csr_matrix((coefs, (index, self.owner)), shape=(table.shape[0], len(self))).T.tocsr()
         out = np.empty((points.shape[0], len(self)))
         step = max(1, CHUNK_ENTRIES // max(1, table.shape[0]))  # points at a time: the monomial matrix stays small
         for lo in range(0, points.shape[0], step):
@@ -181,16 +208,13 @@ class PolyBatch:
             which = np.array([k for k, f in enumerate(lists) if len(f) == length], dtype=np.int64)
             idx = np.array([lists[k] for k in which], dtype=np.int64).reshape(-1, length)
             raw = np.prod(self.sizes[idx], axis=1)  # terms before merging, per list
-            chunk_of = (np.cumsum(raw) - raw) // max(1, CHUNK_ENTRIES // max(1, self.nvars))  # bounded temporaries
-            for chunk in np.split(np.arange(which.size), np.flatnonzero(np.diff(chunk_of)) + 1):
-                parts.append(self._multiply(idx[chunk], which[chunk]))
+            parts += [self._multiply(idx[chunk], which[chunk]) for chunk in _chunks(raw, self.nvars)]
         if not parts:
             return PolyBatch(self.nvars, np.zeros((0, self.nvars), dtype=np.int64), np.zeros(0), np.zeros(1))
         e = np.vstack([p[0] for p in parts])
         c, o = np.concatenate([p[1] for p in parts]), np.concatenate([p[2] for p in parts])
         order = np.argsort(o, kind="stable")  # each list's terms are in one part, merged and grlex-sorted there
-        return PolyBatch(self.nvars, e[order], c[order],
-                         np.concatenate([[0], np.cumsum(np.bincount(o, minlength=len(lists)))]))
+        return PolyBatch(self.nvars, e[order], c[order], _offsets(np.bincount(o, minlength=len(lists))))
 
     def _multiply(self, idx: np.ndarray, owners: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The merged terms of ``prod_c P_{idx[r, c]}`` for each row ``r``, tagged ``owners[r]`` (exponents narrow)."""
@@ -199,9 +223,7 @@ class PolyBatch:
         coefs = np.ones(idx.shape[0])
         for col in range(idx.shape[1]):  # multiply in one factor at a time, for all rows at once
             factor = idx[owner, col]
-            sizes = self.sizes[factor]
-            rep = np.repeat(np.arange(owner.size), sizes)
-            term = np.arange(rep.size) + np.repeat(self.offsets[factor] - (np.cumsum(sizes) - sizes), sizes)
+            rep, term = np.repeat(np.arange(owner.size), self.sizes[factor]), self._rows(factor)
             exps, coefs, owner = exps[rep] + self.exps[term], coefs[rep] * self.coefs[term], owner[rep]
         e, c, o = _combine_owned(*unique_rows(exps), coefs, owner)
         return _small(e), c, owners[o]
@@ -220,9 +242,7 @@ class PolyBatch:
                 absolute * scale[self.owner])
             return np.bincount(self.owner[bad], minlength=len(self)) == 0
         ok = np.ones(len(self), dtype=bool)
-        rows = np.maximum(self.sizes, other.sizes)
-        chunk_of = (np.cumsum(rows) - rows) // max(1, CHUNK_ENTRIES // max(1, self.nvars))
-        for chunk in np.split(np.arange(len(self)), np.flatnonzero(np.diff(chunk_of)) + 1):
+        for chunk in _chunks(np.maximum(self.sizes, other.sizes), self.nvars):
             lo, hi = int(chunk[0]), int(chunk[-1]) + 1
             mine, theirs = slice(self.offsets[lo], self.offsets[hi]), slice(other.offsets[lo], other.offsets[hi])
             owner = np.concatenate([self.owner[mine], other.owner[theirs]])
