@@ -135,6 +135,38 @@ def test_batched_build_equals_one_block_per_multiplier():
     np.testing.assert_allclose(evaluated.coefs, got.coefs, rtol=1e-12, atol=1e-13)
 
 
+def test_batched_free_multipliers_equal_one_product_per_equality():
+    """``free_times_all`` builds, for each equality, the free polynomial times it that ``free_poly(...) * h`` does:
+    the same coefficient map (the variables of each member contiguous, in the members' order within a group)
+    and the same ``p_k * h_k`` nodes, which the checks evaluate to the built polynomial; members whose basis
+    is empty (``min_degree`` above what the degree budget leaves) are dropped."""
+    from nnsos.analysis.multipliers import free_times_all
+    from nnsos.poly.affine import MulExpr
+    from nnsos.poly.basis import monomials
+
+    rng = np.random.default_rng(8)
+    hs = [p for p in _random_polys(rng, 8) if p.degree <= 3]
+    targets = [4 if k % 2 else 3 for k in range(len(hs))]
+    prog = SOSProgram(N)
+    terms = free_times_all(prog, hs, targets, [f"p{k}" for k in range(len(hs))], min_degree=1)
+    x = rng.normal(size=prog.ndec)
+    got = Polynomial.sum_all([t.value(x) for t in terms], N)
+    want, seen = Polynomial.zero(N), 0
+    for term in terms:
+        for node in term.expr.terms:
+            assert isinstance(node, MulExpr)
+            k = next(i for i, h in enumerate(hs) if h is node.poly)
+            low, top = max(0, 1 - hs[k].min_degree), targets[k] - hs[k].degree
+            assert np.array_equal(node.term.basis, monomials(N, top, low))  # the planned basis
+            want = want + Polynomial.from_terms(node.term.basis, x[node.term.index], nvars=N) * hs[k]
+            seen += 1
+    assert seen == sum(1 for h, t in zip(hs, targets) if t - h.degree >= max(0, 1 - h.min_degree))
+    assert np.array_equal(got.exps, want.exps)
+    np.testing.assert_allclose(got.coefs, want.coefs, rtol=1e-12, atol=1e-13)
+    evaluated = Polynomial.sum_all([t.expr.evaluate(x, lambda i: None) for t in terms], N)
+    np.testing.assert_allclose(evaluated.coefs, got.coefs, rtol=1e-12, atol=1e-13)
+
+
 @pytest.fixture(scope="module")
 def msd_global():
     problem = get_example("msd")

@@ -160,6 +160,27 @@ def test_bisection_finds_the_threshold_and_stops_on_request():
     assert seeded == full and 1.5 not in asked and seen[0] == 1.5  # a known answer is reported, never asked
 
 
+def test_bisection_with_a_resolution_stops_within_its_fraction_of_the_gain():
+    from nnsos.analysis.line_search import bisection
+
+    asked: list[float] = []
+
+    def evaluate(points, limit=1.3):
+        asked.extend(points)
+        return [p if p <= limit else None for p in points]
+
+    coarse = bisection(evaluate, 0.5, 1.0, 1e-3, 0.5, resolution=0.125)
+    assert 1.3 - 0.125 * (1.3 - 0.5) <= coarse <= 1.3  # within 1/8 of the gain found
+    n_coarse = len(asked)
+    asked.clear()
+    fine = bisection(evaluate, 0.5, 1.0, 1e-3, 0.5)
+    assert 1.3 - 1e-3 * 1.3 <= fine <= 1.3 and len(asked) > n_coarse + 3
+    asked.clear()
+    # no gain above the start: the search resolves to rel_tol, as Algorithm 1's convergence test needs
+    none = bisection(lambda pts: evaluate(pts, limit=0.5), 0.5, 1.0, 1e-3, "start", resolution=0.125)
+    assert none == "start" and min(asked) - 0.5 <= 1e-3 * 0.5
+
+
 def test_pair_products_family_stays_sound():
     from dataclasses import replace as dc_replace
 

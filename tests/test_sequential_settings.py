@@ -146,9 +146,9 @@ class _Step:
         return None
 
 
-def _oracle_run():
+def _oracle_run(line_search: str = "paper"):
     """Algorithm 1's loop on an oracle: A is feasible up to 1 for the initial ``sigma_q`` and up to 1.5 for B's,
-    B up to 1.5, so iteration 2's A finds no level above alpha^B_1."""
+    B up to 1.5, so iteration 2's A finds no level above alpha^B_1 (with the paper's line searches)."""
     from nnsos.analysis.line_search import Evaluator
     from nnsos.analysis.sequential import SequentialOptions, Trace, iterate, Runner
 
@@ -162,7 +162,7 @@ def _oracle_run():
             limit = 1.0 if kind == "A" and spec.sigma_q == "x'Px" else 1.5
             return [_Step(kind, a, spec.sigma_q if kind == "A" else "B") if a <= limit else None for a in alphas]
 
-    opts = SequentialOptions(workers=1)
+    opts = SequentialOptions(workers=1, line_search=line_search)
     trace = Trace()
     run = Oracle(None, opts, "none", {}, trace, Evaluator(1), lambda s: None)
     best, trace, msg = iterate(run, "x'Px", opts, trace, lambda s: None)
@@ -184,3 +184,33 @@ def test_algorithm_1_stops_when_problem_a_cannot_raise_the_level():
     assert [r["iteration"] for r in recs] == [1, 2] and msg.startswith("2 iterations")
     assert recs[1]["alpha_A"] == recs[0]["alpha_B"] == best.alpha and recs[1]["alpha_B"] is None
     assert "B skipped" in recs[1]["note"]
+
+
+def _contracting_run(line_search: str):
+    """Algorithm 1 on an oracle that gains slowly, as on real networks: each problem is feasible up to half-way
+    from its start (A: the level its ``sigma_q`` came from; B: A's level) to 2, so the levels converge to 2."""
+    from nnsos.analysis.line_search import Evaluator
+    from nnsos.analysis.sequential import SequentialOptions, Trace, iterate, Runner
+
+    class Oracle(Runner):
+        def many(self, spec, alphas):
+            self.trace.sdps += len(alphas)
+            start = spec.sigma_q if spec.kind == "A" else spec.previous.alpha
+            limit = start + 0.5 * (2.0 - start)
+            return [(_Step("A", a, spec.sigma_q) if spec.kind == "A" else _Step("B", a, a)) if a <= limit else None
+                    for a in alphas]
+
+    opts = SequentialOptions(workers=1, line_search=line_search, max_iter=50)
+    trace = Trace()
+    run = Oracle(None, opts, "none", {}, trace, Evaluator(1), lambda s: None)
+    best, trace, _ = iterate(run, 0.1, opts, trace, lambda s: None)
+    return best, trace
+
+
+def test_adaptive_line_searches_need_fewer_sdps_and_end_at_the_same_level():
+    paper, paper_trace = _contracting_run("paper")
+    best, trace = _contracting_run("adaptive")
+    # each search takes the first feasible level of its halving and the next iteration resumes from there; the test
+    # (alpha^B changing by less than rel_tol) still ends both within a few rel_tol of the limit 2
+    assert 2.0 * (1 - 5e-3) <= paper.alpha <= 2.0 and 2.0 * (1 - 5e-3) <= best.alpha <= 2.0
+    assert trace.sdps < 0.5 * paper_trace.sdps  # measured 35 against 116

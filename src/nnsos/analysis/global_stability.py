@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from nnsos.analysis.multipliers import (accumulate, free_times, identity_degree, lyapunov_basis, pair_batch,
+from nnsos.analysis.multipliers import (accumulate, free_times_all, identity_degree, lyapunov_basis, pair_batch,
                                         sos_times_all)
 from nnsos.analysis.options import GlobalOptions
 from nnsos.analysis.claim import Claim, Proof, SearchClock
@@ -44,7 +44,8 @@ def build_global_program(sets: LoopSets, opts: GlobalOptions) -> tuple[SOSProgra
     factors = [(i,) for i in range(len(sets.g))] + pairs
     terms: list[AffinePoly | None] = list(sos_times_all(prog, PolyBatch.of(list(sets.g), sets.nz).concat(products),
                                                         target, names, factors=factors))
-    terms += [free_times(prog, hk, target, min_degree=2, name=f"p_h{k}") for k, hk in enumerate(sets.h)]
+    terms += free_times_all(prog, sets.h, [target] * len(sets.h), [f"p_h{k}" for k in range(len(sets.h))],
+                            min_degree=2)
     identity = lhs - accumulate(terms, prog)
     prog.add_sos(identity, monomials(sets.nz, target // 2, 1), "decrease")
     return prog, v

@@ -31,7 +31,7 @@ from __future__ import annotations
 import numpy as np
 
 from nnsos.analysis.claim import Claim, Proof, SearchClock
-from nnsos.analysis.multipliers import accumulate, free_times, pair_batch, remainder_basis, sos_times_all
+from nnsos.analysis.multipliers import accumulate, free_times_all, pair_batch, remainder_basis, sos_times_all
 from nnsos.analysis.options import IQCOptions
 from nnsos.analysis.progress import Emitter, ProgressFn
 from nnsos.errors import InputError
@@ -112,7 +112,7 @@ def build_qc_program(sets: LoopSets, pairs: bool, box_hi: np.ndarray | None = No
     quadratic, factors = quadratic_constraints(sets, pairs)
     terms: list[AffinePoly | None] = list(sos_times_all(prog, quadratic, 2, [f"lambda_g{i}" for i in range(len(factors))],
                                                         no_constant=False, factors=factors))
-    terms += [free_times(prog, h, 2, min_degree=2, name=f"p_h{k}") for k, h in enumerate(sets.h)]
+    terms += free_times_all(prog, sets.h, [2] * len(sets.h), [f"p_h{k}" for k in range(len(sets.h))], min_degree=2)
     identity = lhs - accumulate(terms, prog)
     prog.add_sos(identity, remainder_basis(identity, nz, 2, 1), "decrease")
     if box_hi is not None:

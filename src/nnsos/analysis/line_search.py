@@ -38,21 +38,34 @@ class Evaluator(Generic[T]):
 
 def bisection(evaluate: Callable[[list[float]], list[T | None]], lo: float, width: float, rel_tol: float,
               best: T | None, workers: int = 1, report: Callable[[float, bool], None] = lambda a, ok: None,
-              stop: Callable[[], bool] = lambda: False, known: dict[float, T | None] | None = None) -> T | None:
-    """Largest feasible point of ``[lo, lo + width]`` by bisection, ``lo`` known feasible (its result ``best``).
+              stop: Callable[[], bool] = lambda: False, known: dict[float, T | None] | None = None,
+              resolution: float | None = None) -> T | None:
+    """Feasible point of ``[lo, lo + width]`` by bisection, ``lo`` known feasible (its result ``best``): the
+    largest to ``rel_tol``, or to a ``resolution`` of the gain.
 
-    Tries ``lo + width`` first, then halves the interval until its width is below ``rel_tol * lo``.
-    ``evaluate`` answers a list of points (``None`` = infeasible); ``workers`` points are asked at a time.
-    ``stop`` (a time budget) ends the search early with the best point found so far. ``known`` holds answers
-    evaluated beforehand (e.g. beside another SDP); they are reported and not asked again.
+    Tries ``lo + width`` first, then halves the interval until its width is below ``rel_tol * lo`` or, with a
+    ``resolution``, below ``resolution`` times the gain found over the starting point (``resolution = 1`` stops
+    at the first feasible point of ``lo + width / 2^k``: a backtracking search). Where nothing above the start is
+    feasible the search always resolves to ``rel_tol``. ``evaluate`` answers a list of points (``None`` = infeasible);
+    ``workers`` points are asked at a time. ``stop`` (a time budget) ends the search early with the
+    best point found so far. ``known`` holds answers evaluated beforehand (e.g. beside another SDP); they are
+    reported and not asked again.
+
+    Guarantee: the result is ``best`` or a point the oracle answered feasible, and with ``workers > 1`` the
+    same point as with one (speculative points only anticipate the sequential order).
     """
     known = dict(known or {})
     for p, res in known.items():
         report(p, res is not None)
+    start = lo
 
-    def chain(start: float, left: float) -> list[float]:
-        pts, p = [start], start
-        while len(pts) < workers and (p - left) > rel_tol * max(left, 1e-12):
+    def wide(left: float, right: float) -> bool:
+        gain = resolution * (left - start) if resolution is not None else 0.0
+        return (right - left) > max(rel_tol * max(left, 1e-12), gain)
+
+    def chain(point: float, left: float) -> list[float]:
+        pts, p = [point], point
+        while len(pts) < workers and wide(left, p):
             p = 0.5 * (left + p)
             pts.append(p)
         return pts
@@ -71,7 +84,7 @@ def bisection(evaluate: Callable[[list[float]], list[T | None]], lo: float, widt
     step = ask(hi, lo)
     if step is not None:
         return step
-    while (hi - lo) > rel_tol * max(lo, 1e-12) and not stop():
+    while wide(lo, hi) and not stop():
         mid = 0.5 * (lo + hi)
         step = ask(mid, lo)
         if step is not None:

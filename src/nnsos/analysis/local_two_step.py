@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from nnsos.analysis.multipliers import (accumulate, free_times, identity_degree, remainder_basis, sos_times,
+from nnsos.analysis.multipliers import (accumulate, free_times_all, identity_degree, remainder_basis, sos_times,
                                         sos_times_all)
 from nnsos.analysis.options import LocalOptions
 from nnsos.analysis.progress import Emitter, ProgressFn
@@ -74,7 +74,7 @@ def build_local_sdp(sets: LoopSets, opts: LocalOptions, reduced: bool = False) -
     qs = [q.embed(nv, list(range(q.nvars))) for q in opts.q]
     terms: list[AffinePoly | None] = list(sos_times_all(prog, g, target, [f"sigma_g{i}" for i in range(len(g))]))
     terms += [sos_times(prog, qi, target, name=f"sigma_q{i}") for i, qi in enumerate(qs)]
-    terms += [free_times(prog, hk, target, min_degree=2, name=f"p_h{k}") for k, hk in enumerate(h)]
+    terms += free_times_all(prog, h, [target] * len(h), [f"p_h{k}" for k in range(len(h))], min_degree=2)
     identity = lhs - accumulate(terms, prog)
     prog.add_sos(identity, remainder_basis(identity, nv, target, 1, opts.reductions.newton), "decrease")
     if sets.valid_box is not None:
@@ -131,7 +131,7 @@ def build_sublevel_sdp(sets: LoopSets, opts: LocalOptions, vpoly: Polynomial, ga
         else:
             slack = AffinePoly.from_poly(level - vpoly, prog.ndec)
         terms = _ineq_terms(prog, g, target, f"sigmaQ_g{i}_")
-        terms += [free_times(prog, hk, target, name=f"pQ_h{i}_{k}") for k, hk in enumerate(h)]
+        terms += free_times_all(prog, h, [target] * len(h), [f"pQ_h{i}_{k}" for k in range(len(h))])
         identity = sq - slack - accumulate(terms, prog)
         prog.add_sos(identity, remainder_basis(identity, nv, target, 0, opts.reductions.newton), f"sublevel{i}")
     if isinstance(level, AffinePoly):

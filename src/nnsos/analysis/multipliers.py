@@ -8,7 +8,8 @@ target degree ``D`` so that no multiplier creates a monomial the remainder canno
   ``no_constant`` drops the constant monomial from ``sigma``'s basis, which is required when the identity
   is tight at the equilibrium and ``g`` is strictly positive there; :func:`sos_times_all` builds a whole
   family of them at once;
-* :func:`free_times` -- ``p(z) h(z)`` with ``p`` free of degree ``<= D - deg h`` (``p^{Delta V}_eq``);
+* :func:`free_times_all` -- ``p_k(z) h_k(z)`` with ``p_k`` free of degree ``<= D - deg h_k``
+  (``p^{Delta V}_eq``), a whole family at once;
 * :func:`pair_batch` -- the products ``g_i g_j`` (Schmuedgen-type terms, paper's remark on products).
 
 :func:`identity_degree` reads ``D`` off the terms of an identity (so it includes ``V(x+)``, whose degree is
@@ -92,20 +93,24 @@ def pair_batch(g: Sequence[Polynomial], nvars: int, which: str = "linear",
     return pairs, PolyBatch.of(list(g), nvars).products(pairs)
 
 
-def free_times(prog: SOSProgram, h: Polynomial, target_degree: int, variables: Sequence[int] | None = None,
-               min_degree: int = 0, name: str = "p") -> AffinePoly | None:
-    """``p * h`` with ``p`` free of degree ``<= D - deg h``; ``None`` if no monomial fits.
+def free_times_all(prog: SOSProgram, hs: Sequence[Polynomial], targets: Sequence[int], names: Sequence[str],
+                   variables: Sequence[int] | None = None, min_degree: int = 0) -> list[AffinePoly]:
+    """``sum_k p_k h_k`` with each ``p_k`` free of degree ``<= D_k - deg h_k`` (``D_k = targets[k]``;
+    ``p^{Delta V}_eq``): the members whose multipliers share a basis become one batch
+    (:meth:`~nnsos.sos.program.SOSProgram.free_times_batch`). Returns one term per batch.
 
     ``min_degree`` is the lowest monomial degree the identity's remainder can match: monomials ``mu`` of
-    ``p`` with ``deg mu + mindeg h < min_degree`` would only produce terms that must cancel exactly, so
-    they are left out.
+    ``p_k`` with ``deg mu + mindeg h_k < min_degree`` would only produce terms that must cancel exactly, so
+    they are left out (a member with no monomial left is dropped).
     """
-    top = target_degree - h.degree
-    low = max(0, min_degree - h.min_degree)
-    if top < low:
-        return None
-    p = prog.free_poly(monomials(prog.nvars, top, low, variables), name)
-    return p * h
+    plans = [(max(0, min_degree - h.min_degree), target - h.degree) for h, target in zip(hs, targets)]
+    out = []
+    for low, top in sorted(set(plans)):
+        idx = [k for k, plan in enumerate(plans) if plan == (low, top)]
+        if top >= low:
+            out.append(prog.free_times_batch(monomials(prog.nvars, top, low, variables), [hs[k] for k in idx],
+                                             [names[k] for k in idx]))
+    return out
 
 
 def even(degree: int) -> int:

@@ -176,6 +176,10 @@ class SequentialOptions(SimulationCheck):
                                              "every certificate stays valid)")
     ls_tol: float | None = Field(None, strict=True, gt=0,
                                  description="relative width at which a line search stops (none: rel_tol)")
+    line_search: Literal["adaptive", "paper"] = Field(
+        "adaptive", description="paper: every line search probes alpha + delta_alpha, then bisects to ls_tol; "
+                                "adaptive (backtracking): each problem's search probes the step it last accepted "
+                                "(first delta_alpha) and halves it until a level is feasible, down to ls_tol")
     initial_P: SquareMatrix | None = Field(
         None, description="n x n P replacing the paper's P - A_lin^T P A_lin = I; must satisfy the ENSURE "
                           "clause P - A_lin^T P A_lin > 0", json_schema_extra={"file": "matrix"})

@@ -77,6 +77,15 @@ class Step:
         return frozenset(sorted(score, key=score.__getitem__, reverse=True)[:keep])
 
 
+RESOLUTION = 1.0
+"""Adaptive line search: the halving stops once its interval is below this fraction of the gain found, i.e. (at 1)
+at the first feasible level of ``lo + w, lo + w/2, lo + w/4, ...``: a backtracking search. Measured on the
+scaling networks and the public benchmarks, moderate steps that let problem B reshape ``sigma_q`` often certify
+more area than levels pushed to the limit of each ``sigma_q``, with far fewer SDPs."""
+FLOOR = 4.0
+"""Adaptive line search: the step never falls below ``FLOOR`` times the tolerance (relative to the level), so
+that a search after one that found no gain still probes a step its tolerance can resolve."""
+
 Attempt = tuple[Step | None, str, dict]
 """What :func:`attempt` returns: the certified step (or ``None``), the status key and the seconds spent."""
 
@@ -124,6 +133,8 @@ class Runner:
         self.sets, self.opts, self.solver, self.sopts = sets, opts, solver, sopts
         self.trace, self.pool, self.say = trace, pool, Emitter(progress, method="sequential")
         self.iteration = 1
+        self.widths: dict[str, float] = {}
+        """The first step of each problem's next adaptive line search: the last step it accepted."""
         budget = opts.time_budget_s
         self.deadline = None if budget is None else time.perf_counter() + budget
 
@@ -184,8 +195,15 @@ class Runner:
                        feasible=ok)
 
         tol = self.opts.rel_tol if self.opts.ls_tol is None else self.opts.ls_tol
-        return bisection(partial(self.many, spec), lo, self.opts.delta_alpha, tol, best,
-                         self.pool.workers, report, self.expired, known)
+        if self.opts.line_search == "paper":
+            return bisection(partial(self.many, spec), lo, self.opts.delta_alpha, tol, best,
+                             self.pool.workers, report, self.expired, known)
+        width = self.widths.get(spec.kind, self.opts.delta_alpha)
+        found = bisection(partial(self.many, spec), lo, width, tol, best, self.pool.workers, report, self.expired,
+                          known, resolution=RESOLUTION)
+        gain = (found.alpha - lo) if found is not None else 0.0
+        self.widths[spec.kind] = max(min(gain, width), FLOOR * tol * lo)
+        return found
 
 
 def algorithm1(sets: LoopSets, opts: SequentialOptions, solver: str = "clarabel", sopts: dict | None = None,

@@ -45,7 +45,7 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
-from nnsos.analysis.multipliers import (accumulate, even, free_times, identity_degree, pair_batch, remainder_basis,
+from nnsos.analysis.multipliers import (accumulate, even, free_times_all, identity_degree, pair_batch, remainder_basis,
                                         sos_times, sos_times_all, successor_degree)
 from nnsos.analysis.reductions import Reductions
 from nnsos.models.semialgebraic import LoopSets
@@ -246,8 +246,8 @@ def add_identities(prog: SOSProgram, sets: LoopSets, v: AffinePoly, sigma_q: Mul
     if "sos_times_g" in shape.families:
         terms += sos_times_all(prog, sets.g, target, [f"sigma_g{i}" for i in range(len(sets.g))], mult, factors=singles)
     eq_dec = shape.eq_degree + plan.decrease_excess()
-    terms += [free_times(prog, hk, min(target, hk.degree + eq_dec), mult, name=f"p_h{k}")
-              for k, hk in enumerate(sets.h)]
+    terms += free_times_all(prog, sets.h, [min(target, hk.degree + eq_dec) for hk in sets.h],
+                            [f"p_h{k}" for k in range(len(sets.h))], mult)
     ij, products = pair_batch(sets.g, prog.nvars, "linear" if "g_pairs" in shape.families else "none", pairs)
     pair_blocks: dict[tuple[int, int], list[int]] = {}
 
@@ -266,7 +266,8 @@ def add_identities(prog: SOSProgram, sets: LoopSets, v: AffinePoly, sigma_q: Mul
     eq_inv = shape.eq_degree + plan.invariance_excess()
     bterms: list[AffinePoly | None] = list(sos_times_all(prog, sets.g, tb, [f"mu_g{i}" for i in range(len(sets.g))],
                                                          mult, no_constant=False, factors=singles))
-    bterms += [free_times(prog, hk, min(tb, hk.degree + eq_inv), mult, name=f"r_h{k}") for k, hk in enumerate(sets.h)]
+    bterms += free_times_all(prog, sets.h, [min(tb, hk.degree + eq_inv) for hk in sets.h],
+                             [f"r_h{k}" for k in range(len(sets.h))], mult)
     bterms += pair_terms(min(tb, PAIR_DEGREE + plan.invariance_excess()), "mu", False)
     _remainder(prog, bar_lhs - accumulate(bterms, prog), "invariance", shape.reductions)
     if sets.valid_box is not None:

@@ -51,11 +51,11 @@ RELU32_LABEL = "relu32 pendulum (global)"
 """The table's name of the ``relu32_global`` row."""
 
 PAPER_SEQUENTIAL = {key: SequentialOptions.model_fields[key].default for key in (
-    "sigma_q", "families", "eq_degree", "bounds_box", "initial_P", "pairs_keep", "ls_tol", "rel_tol")}
+    "sigma_q", "families", "eq_degree", "bounds_box", "initial_P", "pairs_keep", "ls_tol", "rel_tol", "line_search")}
 """Algorithm 1 as in the paper for every network of the suite: a quadratic ``sigma_q``, the default multiplier
-families, no pair products, the linearisation's ``P - A^T P A = I`` start and ``rel_tol = 1e-3`` (the MPC
-example's own tuning for its 2x5 network -- pair products, a start inside the MPC feasible set, 0.5 % searches --
-is reset, so that the rows compare sizes, not settings)."""
+families, no pair products, the linearisation's ``P - A^T P A = I`` start, ``rel_tol = 1e-3`` and the default
+(backtracking) line searches (the MPC example's own tuning for its 2x5 network -- pair products, a start inside
+the MPC feasible set, 0.5 % bisections -- is reset, so that the rows compare sizes, not settings)."""
 
 TWO_STEP_LIMIT = 50_000
 """Largest estimated PSD scalar count of the two-step decrease SDP that the suite builds and solves."""

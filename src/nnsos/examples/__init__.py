@@ -97,12 +97,13 @@ def mpc_problem(epochs: int = 2000, samples_grid: int = 250, sequential: dict | 
     # linearisation inside the MPC feasible set instead of the paper's P - A^T P A = I (steep, across that set);
     # each line search keeps the 56 of 561 pair products that carried most weight in the step it starts from,
     # and stops at 0.5 %, as does the iteration (measured: 102 % of the feasible set's area in 4 iterations,
-    # under 3 minutes; a fifth iteration at 0.1 % adds nothing; with 0.1 % line searches 105 % in about 10 minutes)
+    # under 3 minutes; a fifth iteration at 0.1 % adds nothing; with 0.1 % line searches 105 % in about 10 minutes);
+    # the paper's bisections: the backtracking default took 95 s but reached 96.9 % (5 iterations, 34 SDPs)
     hull = ConvexHull(np.asarray(meta["feasible_polygon"]))
     p0 = inscribed_lyapunov_P(loop.linearization(), np.hstack([hull.equations[:, :2], -hull.equations[:, 2:]]))
     seq = {"sigma_q": "quartic_sparse", "families": FAMILIES + ("g_pairs",), "eq_degree": 2,
            "bounds_box": (np.array([-3.0, -1.5]), np.array([3.0, 1.5])), "initial_P": p0, "pairs_keep": 56,
-           "ls_tol": 0.005, "rel_tol": 0.005, **(sequential or {})}
+           "ls_tol": 0.005, "rel_tol": 0.005, "line_search": "paper", **(sequential or {})}
     name = "mpc" if tuple(hidden) == (5, 5) else "mpc_" + "x".join(str(h) for h in hidden)
     return Problem(name, loop, "sequential", region=[q], box=box,
                    settings=Settings(sequential=SequentialOptions(**seq),

@@ -21,7 +21,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from nnsos.errors import InputError
-from nnsos.poly.affine import AffinePoly, ConstExpr, GramLeaf, GramTimesExpr, LinearLeaf
+from nnsos.poly.affine import AffinePoly, ConstExpr, GramLeaf, GramTimesExpr, LinearLeaf, MulExpr, SumExpr
 from nnsos.poly.basis import normalize_basis
 from nnsos.poly.batch import CHUNK_ENTRIES, PolyBatch
 from nnsos.poly.polynomial import Polynomial
@@ -193,19 +193,42 @@ class SOSProgram:
         first = len(self.blocks)
         self.blocks.extend(GramBlock(first + i, nm, basis, start + i * nsvec, False) for i, nm in enumerate(names))
         rows, cols = svec_indices(s)
-        pair, scale = basis[rows] + basis[cols], np.where(rows == cols, 1.0, SQRT2)
-        owner, pieces = polys.owner, []
-        step = max(1, CHUNK_ENTRIES // (nsvec * max(1, self.nvars)))
-        for lo in range(0, owner.size, step):  # terms in chunks: temporaries of bounded size
-            sl = slice(lo, lo + step)
-            exps = (polys.exps[sl].astype(np.int64)[:, None, :] + pair[None, :, :]).reshape(-1, self.nvars)
-            col = (start + owner[sl, None] * nsvec + np.arange(nsvec)[None, :]).ravel()
-            pieces.append(AffinePoly.from_leaf(exps, col, (polys.coefs[sl, None] * scale[None, :]).ravel(), self.ndec,
-                                               ConstExpr(Polynomial.zero(self.nvars))))
-        total = pieces[0] if len(pieces) == 1 else AffinePoly.sum(pieces)
+        total = self._times_rows(basis[rows] + basis[cols], np.where(rows == cols, 1.0, SQRT2), polys, start)
         expr = GramTimesExpr(basis, polys, tuple(range(first, first + k)),
                              None if factors is None else tuple(tuple(f) for f in factors))
         return AffinePoly(total.exps, total.A, total.b, expr)
+
+    def free_times_batch(self, basis: np.ndarray, polys: Sequence[Polynomial], names: Sequence[str]) -> AffinePoly:
+        """``sum_k p_k P_k`` for free multipliers ``p_k`` on one ``basis`` (the equality multipliers
+        ``p^{Delta V}_eq``), built at once: one sparse matrix and one merge. The expression keeps one
+        ``p_k * P_k`` node per member, as :meth:`free_poly` times ``P_k`` would, so the checks are unchanged."""
+        basis = normalize_basis(basis)
+        s, k = basis.shape[0], len(polys)
+        if s == 0 or k == 0 or len(names) != k:
+            raise InputError(f"free_times_batch: {k} polynomials, {len(names)} names, {s} basis monomials")
+        start = self.ndec
+        for nm in names:  # one named variable per multiplier, contiguous in x
+            self._new("free", s, nm)
+        batch = PolyBatch.of(list(polys), self.nvars)
+        total = self._times_rows(basis, np.ones(s), batch, start)
+        ones = np.ones(s)
+        expr = SumExpr(tuple(MulExpr(LinearLeaf(basis, np.arange(start + i * s, start + (i + 1) * s), ones), p)
+                             for i, p in enumerate(polys)))
+        return AffinePoly(total.exps, total.A, total.b, expr)
+
+    def _times_rows(self, monos: np.ndarray, scale: np.ndarray, polys: PolyBatch, start: int) -> AffinePoly:
+        """The coefficient data of ``sum_k sum_j scale_j x[start + k m + j] monos_j P_k`` (``m`` monomials per
+        member ``k``), built over the terms in chunks so that temporaries stay of bounded size; its expression is a
+        placeholder the caller replaces."""
+        width, owner, pieces = monos.shape[0], polys.owner, []
+        step = max(1, CHUNK_ENTRIES // (width * max(1, self.nvars)))
+        for lo in range(0, owner.size, step):
+            sl = slice(lo, lo + step)
+            exps = (polys.exps[sl].astype(np.int64)[:, None, :] + monos[None, :, :]).reshape(-1, self.nvars)
+            col = (start + owner[sl, None] * width + np.arange(width)[None, :]).ravel()
+            pieces.append(AffinePoly.from_leaf(exps, col, (polys.coefs[sl, None] * scale[None, :]).ravel(), self.ndec,
+                                               ConstExpr(Polynomial.zero(self.nvars))))
+        return pieces[0] if len(pieces) == 1 else AffinePoly.sum(pieces)
 
     # ------------------------------------------------------------------ constraints
     def _check_space(self, expr: AffinePoly, what: str) -> None:
