@@ -160,3 +160,17 @@ def test_cli_variant_selects_the_example(monkeypatch):
     res = CliRunner().invoke(cli.app, ["example", "pendulum_yin", "--variant", "relu32"])
     assert res.exit_code == 0, res.output
     assert seen == [{"example": "pendulum_yin_relu32"}]
+
+
+@pytest.mark.slow
+def test_relu32_pendulum_started_and_certified_by_algorithm1():
+    """Issue 15's must-show: Yin et al.'s relu32 controller (64 neurons at their kinks) on the true pendulum (sin
+    lifted, Taylor cuts over the box) is started (common quadratic Lyapunov function of the kinked loop) and
+    certified LAS by Algorithm 1 with the constant pair multipliers; the real network and plant simulated from the
+    region show no violation (about 6 minutes)."""
+    from nnsos.problem import run_method
+
+    res = run_method(get_example("pendulum_yin_relu32"), "sequential")
+    assert res.verdict == "LAS", res.reason
+    assert res.checks["sound"] and res.checks["simulation_violations"] == 0
+    assert res.region_level >= 1000.0  # problem A's first probe alpha0 + delta_alpha is certified

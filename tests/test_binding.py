@@ -178,3 +178,19 @@ def _nodes(node: dict) -> list[dict]:
         out.append(nd)
         stack.extend(nd.get("terms", []) + [nd[k] for k in ("term", "factor") if isinstance(nd.get(k), dict)])
     return out
+
+
+def test_level_minus_claimed_polynomial_compared_before_cancellation():
+    """``alpha - sigma_q`` spelled from a certificate matches the claimed ``sigma_q`` up to the rounding of its own
+    coefficients: the cross term ``76.27 z0 z1`` may differ in its last bits (1.4e-14, the rounding of 76 in
+    double precision), which the comparison after cancelling (``p + sigma_q`` against a constant, whose only
+    magnitudes are that 1.4e-14 and the level) wrongly refused; a difference above rounding is still refused."""
+    from nnsos.check.allowed import Allowed
+
+    z0, z1 = Polynomial.variables(2)
+    sigma = 99.5101 * z0 * z0 + 76.2656 * z0 * z1 + 72.9239 * z1 * z1
+    allowed = Allowed(None, 2, [], [sigma], 2)
+    for delta, ok in ((1.42e-14, True), (1e-9, False)):
+        spelled = 6.1 - sigma - delta * z0 * z1
+        assert (allowed.why_not(spelled) == "") is ok, delta
+    assert allowed.why_not(6.1 - 1.01 * sigma) != ""  # another polynomial than c - sigma_q

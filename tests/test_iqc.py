@@ -78,3 +78,25 @@ def test_algorithm1_starts_on_a_kink():
     # slopes 0.5 and 1.6 (average 1.05): no start at all
     sq, why = initial_sigma_q(build_loop_sets(_one_neuron(ReLU(), 1.1)))
     assert sq is None and "no initial solution" in why
+
+
+def test_constant_pair_multipliers_start_algorithm1_where_single_ones_cannot():
+    """relu_stabilised (u = -(relu(k x) - relu(-k x)), both neurons at their kinks at 0): with multipliers of
+    single inequalities problem A is infeasible at every level, with the products g_i g_j of the linear
+    inequalities times non-negative constants (``pair_degree: 2``, the quadratic constraints of the start) it is
+    certified, and the pair multipliers are non-negative scalars (1x1 blocks, the non-negative cone)."""
+    from nnsos.analysis.sequential_sdp import FAMILIES, SDPShape, build_problem_a
+
+    problem, _ = LOOPS["relu_stabilised"]()
+    single = {"workers": 1, "max_iter": 2}
+    paired = {**single, "families": list(FAMILIES) + ["g_pairs"], "pair_degree": 2}
+    runs = {name: run_method(dataclasses.replace(problem, method="sequential",
+                                                 settings=Settings.model_validate({"sequential": cfg})), "sequential")
+            for name, cfg in (("single", single), ("paired", paired))}
+    assert runs["single"].verdict == "not_certified" and "problem A infeasible" in runs["single"].reason
+    assert runs["paired"].verdict == "LAS", runs["paired"].reason
+    sets = build_loop_sets(problem.loop)
+    sq, _ = initial_sigma_q(sets)
+    sdp = build_problem_a(sets, 0.1, sq, SDPShape(families=frozenset(paired["families"]), pair_degree=2))
+    sizes = {sdp.program.blocks[k].size for ids in sdp.pair_blocks.values() for k in ids}
+    assert sdp.pair_blocks and sizes == {1}

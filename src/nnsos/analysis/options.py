@@ -28,7 +28,7 @@ from pydantic.fields import FieldInfo
 from pydantic_core import ErrorDetails
 
 from nnsos.analysis.reductions import Reductions
-from nnsos.analysis.sequential_sdp import FAMILIES, OPTIONAL_FAMILIES
+from nnsos.analysis.sequential_sdp import FAMILIES, OPTIONAL_FAMILIES, PAIR_DEGREE
 from nnsos.errors import InputError
 from nnsos.poly.polynomial import Polynomial
 
@@ -170,6 +170,9 @@ class SequentialOptions(SimulationCheck):
     families: Families = Field(
         FAMILIES, description="multiplier families; g_pairs (opt-in): products g_i g_j of the linear "
                               "inequalities with quadratic SOS multipliers (grow with the square of the neurons)")
+    pair_degree: int = _degree(PAIR_DEGREE, "with g_pairs: degree budget of the pair terms sigma_ij g_i g_j (4: "
+                                            "quadratic SOS multipliers; 2: a non-negative constant per pair, the "
+                                            "quadratic constraints of iqc)")
     pairs_keep: int | None = Field(
         None, strict=True, ge=1, description="with g_pairs: each line search after the first keeps only that many "
                                              "products, those with the largest multiplier trace (a sub-family: "

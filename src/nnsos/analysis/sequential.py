@@ -328,7 +328,9 @@ def search_sequential(sets: LoopSets, opts: SequentialOptions, solver: str = "cl
     if best is None:
         claim.failure = msg + _box_hint(sets)
         return claim
-    claim.proofs.append(Proof("sequential", best.solution, sets, best.report))
+    # the certificate is written at the point the check proved (multiplier blocks lifted, as the region and V
+    # handed on are), so that its sigma_q is the claimed region's; the pipeline checks it again there
+    claim.proofs.append(Proof("sequential", replace(best.solution, x=best.point), sets))
     claim.solver_status, claim.sizes = best.solution.status.value, best.sdp.program.sizes()
     claim.lyapunov, claim.region, claim.region_level = best.value(best.sdp.V), best.sigma_q(), best.alpha
     if opts.box is not None:

@@ -67,9 +67,11 @@ OPTIONAL_FAMILIES = ("g_pairs",)
 and invariance identities (products that let a certificate reason about neurons switching together)."""
 
 PAIR_DEGREE = 4
-"""Degree budget of the pair multipliers ``sigma_ij g_i g_j`` for a linear plant: quadratic multipliers on the
+"""Default degree budget of the pair terms ``sigma_ij g_i g_j`` for a linear plant: quadratic multipliers on the
 quadratic products (enough to relate two neurons; a quartic ``sigma_q`` does not multiply their Gram entries).
-A plant of higher degree raises it by the identity's excess degree (:meth:`DegreePlan.decrease_excess`)."""
+A plant of higher degree raises it by the identity's excess degree (:meth:`DegreePlan.decrease_excess`). Budget
+2 leaves non-negative constants ``lambda_ij`` (one scalar per pair, in the non-negative cone): the quadratic
+constraints of method ``iqc``, which start Algorithm 1 on bias-free ReLU networks (``pendulum_yin`` relu32)."""
 
 Multiplier = AffinePoly | Polynomial
 """A multiplier of ``q``: a decision polynomial (problem A) or a fixed one (problem B)."""
@@ -91,6 +93,8 @@ class SDPShape:
         higher degree adds the identity's excess degree.
     families
         Multiplier families (:data:`FAMILIES`, :data:`OPTIONAL_FAMILIES`).
+    pair_degree
+        Degree budget of the pair terms ``sigma_ij g_i g_j`` (:data:`PAIR_DEGREE`).
     reductions
         Newton pruning and state-only multipliers (:mod:`nnsos.analysis.reductions`).
     """
@@ -99,12 +103,14 @@ class SDPShape:
     sigma_q_kind: str = "quadratic"
     eq_degree: int = 0
     families: frozenset[str] = frozenset(FAMILIES)
+    pair_degree: int = PAIR_DEGREE
     reductions: Reductions = Reductions()
 
     @classmethod
     def from_options(cls, opts: "SequentialOptions") -> "SDPShape":
         """The shape Algorithm 1's settings ask for."""
-        return cls(opts.lyapunov_degree, opts.sigma_q, opts.eq_degree, frozenset(opts.families), opts.reductions)
+        return cls(opts.lyapunov_degree, opts.sigma_q, opts.eq_degree, frozenset(opts.families), opts.pair_degree,
+                   opts.reductions)
 
 
 @dataclass(frozen=True)
@@ -259,7 +265,7 @@ def add_identities(prog: SOSProgram, sets: LoopSets, v: AffinePoly, sigma_q: Mul
             pair_blocks.setdefault(pair, []).extend([ids[nm]] if nm in ids else [])
         return out
 
-    terms += pair_terms(min(target, PAIR_DEGREE + plan.decrease_excess()), "sigma", True)
+    terms += pair_terms(min(target, shape.pair_degree + plan.decrease_excess()), "sigma", True)
     _remainder(prog, lhs - accumulate(terms, prog), "decrease", shape.reductions)
     bar_lhs = q_next - _times_q(m_q, q)
     tb = identity_degree(bar_lhs)
@@ -268,7 +274,7 @@ def add_identities(prog: SOSProgram, sets: LoopSets, v: AffinePoly, sigma_q: Mul
                                                          mult, no_constant=False, factors=singles))
     bterms += free_times_all(prog, sets.h, [min(tb, hk.degree + eq_inv) for hk in sets.h],
                              [f"r_h{k}" for k in range(len(sets.h))], mult)
-    bterms += pair_terms(min(tb, PAIR_DEGREE + plan.invariance_excess()), "mu", False)
+    bterms += pair_terms(min(tb, shape.pair_degree + plan.invariance_excess()), "mu", False)
     _remainder(prog, bar_lhs - accumulate(bterms, prog), "invariance", shape.reductions)
     if sets.valid_box is not None:
         lo, hi = sets.valid_box

@@ -253,9 +253,10 @@ class Allowed:
             return ""
         if p.nterms == 0 or (p.degree == 0 and p.coefs[0] >= 0):
             return ""
-        for f in self.claimed:
-            c = p + f  # constant iff p = c - f
-            if difference(c, Polynomial.constant(self.nvars, c.coefficient([0] * self.nvars)))[1]:
+        zero = [0] * self.nvars
+        for f in self.claimed:  # p = c - f: compared term by term with c - f, so that the rounding bound is that of
+            c = (p + f).coefficient(zero)  # p's and f's coefficients, not of what is left after they cancel
+            if difference(p, Polynomial.constant(self.nvars, c) - f)[1]:
                 return ""
         return ("not a loop constraint, a product of them, a stated region polynomial, a non-negative constant, "
                 "nor c - V or c - sigma_q for the claimed V and region")

@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from nnsos.analysis.options import IQCOptions, SequentialOptions, Settings
+from nnsos.analysis.sequential_sdp import FAMILIES
 from nnsos.examples.benchmarks import Peer, benchmark_problem, data_dir, direct_step
 from nnsos.models.builders import plant_loop
 from nnsos.models.networks import FeedForward
@@ -52,10 +53,22 @@ def controller(variant: str = "tanh32") -> FeedForward:
     return FeedForward.from_csv_dir(data_dir("pendulum-yin2021") / variant, ACTIVATIONS[variant])
 
 
+KINKED_PAIRS: dict[str, dict] = {"relu32": {"families": FAMILIES + ("g_pairs",), "pair_degree": 2, "pairs_keep": 512,
+                                            "alpha0": 1.0, "delta_alpha": 1000.0, "time_budget_s": 300.0}}
+"""Algorithm 1's settings for the variants whose neurons all sit at their kinks at the equilibrium: the products
+``g_i g_j`` of the linear inequalities with a non-negative constant each (the quadratic constraints that give the
+start its common quadratic Lyapunov function, :func:`nnsos.analysis.iqc.quadratic_lyapunov_P`; without them
+problem A was infeasible down to ``alpha = 6.1e-6`` on relu32: multipliers of single inequalities cannot relate
+two neurons that switch together), levels on the scale of that start (its ``sigma_q`` has coefficients up to
+6e4: at the paper's ``alpha = 1.1`` the region is 2.8e-4 in area, at ``1001`` 0.25, both certified; measured)
+and a budget that keeps the example under 10 minutes (each SDP with all 8,128 products takes about a minute)."""
+
+
 def problem(variant: str = "tanh32") -> Problem:
     """Algorithm 1 over :data:`BOUNDS_BOX`, compared with the ``iqc`` ellipse over the same box."""
-    settings = Settings(sequential=SequentialOptions(bounds_box=BOUNDS_BOX, rel_tol=0.01, ls_tol=0.01,
-                                                     time_budget_s=480.0),
+    seq = {"bounds_box": BOUNDS_BOX, "rel_tol": 0.01, "ls_tol": 0.01, "time_budget_s": 480.0,
+           **KINKED_PAIRS.get(variant, {})}
+    settings = Settings(sequential=SequentialOptions(**seq),
                         iqc=IQCOptions(bounds_box=BOUNDS_BOX))
     name = "pendulum_yin" if variant == "tanh32" else f"pendulum_yin_{variant}"
     net = controller(variant)
