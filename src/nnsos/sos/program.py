@@ -209,9 +209,8 @@ class SOSProgram:
         start = self.ndec
         for nm in names:  # one named variable per multiplier, contiguous in x
             self._new("free", s, nm)
-        batch = PolyBatch.of(list(polys), self.nvars)
-        total = self._times_rows(basis, np.ones(s), batch, start)
         ones = np.ones(s)
+        total = self._times_rows(basis, ones, PolyBatch.of(list(polys), self.nvars), start)
         expr = SumExpr(tuple(MulExpr(LinearLeaf(basis, np.arange(start + i * s, start + (i + 1) * s), ones), p)
                              for i, p in enumerate(polys)))
         return AffinePoly(total.exps, total.A, total.b, expr)
