@@ -179,6 +179,9 @@ def test_bisection_with_a_resolution_stops_within_its_fraction_of_the_gain():
     # no gain above the start: the search resolves to rel_tol, as Algorithm 1's convergence test needs
     none = bisection(lambda pts: evaluate(pts, limit=0.5), 0.5, 1.0, 1e-3, "start", resolution=0.125)
     assert none == "start" and min(asked) - 0.5 <= 1e-3 * 0.5
+    asked.clear()
+    # resolution 1 (Algorithm 1's backtracking): the first feasible level of 0.5 + 1, 0.5 + 1/2, ...
+    assert bisection(evaluate, 0.5, 1.0, 1e-3, 0.5, resolution=1.0) == 1.0 and asked == [1.5, 1.0]
 
 
 def test_pair_products_family_stays_sound():
