@@ -71,13 +71,15 @@ def sos_times_all(prog: SOSProgram, gs: PolyBatch | Sequence[Polynomial], target
     at_zero = np.zeros(len(batch), dtype=bool)
     at_zero[owner[row_degree == 0]] = True
     plans = [_sigma_degrees(target_degree, int(d), bool(z), no_constant) for d, z in zip(degree, at_zero)]
-    out = []
-    for low, top in sorted(set(plans)):
-        idx = [i for i, plan in enumerate(plans) if plan == (low, top)]
-        if top >= low:
-            out.append(prog.sos_times_batch(monomials(prog.nvars, top, low, variables), batch.take(idx),
-                                            [names[i] for i in idx], None if factors is None else [factors[i] for i in idx]))
-    return out
+    return [prog.sos_times_batch(monomials(prog.nvars, top, low, variables), batch.take(idx), [names[i] for i in idx],
+                                 None if factors is None else [factors[i] for i in idx])
+            for (low, top), idx in _by_plan(plans)]
+
+
+def _by_plan(plans: Sequence[tuple[int, int]]) -> list[tuple[tuple[int, int], list[int]]]:
+    """The members sharing each planned ``(low, top)`` monomial degree range, in sorted order, leaving out the
+    empty ranges (``top < low``): one batch per multiplier basis."""
+    return [(plan, [i for i, p in enumerate(plans) if p == plan]) for plan in sorted(set(plans)) if plan[1] >= plan[0]]
 
 
 def pair_batch(g: Sequence[Polynomial], nvars: int, which: str = "linear",
@@ -104,13 +106,8 @@ def free_times_all(prog: SOSProgram, hs: Sequence[Polynomial], targets: Sequence
     they are left out (a member with no monomial left is dropped).
     """
     plans = [(max(0, min_degree - h.min_degree), target - h.degree) for h, target in zip(hs, targets)]
-    out = []
-    for low, top in sorted(set(plans)):
-        idx = [k for k, plan in enumerate(plans) if plan == (low, top)]
-        if top >= low:
-            out.append(prog.free_times_batch(monomials(prog.nvars, top, low, variables), [hs[k] for k in idx],
-                                             [names[k] for k in idx]))
-    return out
+    return [prog.free_times_batch(monomials(prog.nvars, top, low, variables), [hs[k] for k in idx],
+                                  [names[k] for k in idx]) for (low, top), idx in _by_plan(plans)]
 
 
 def even(degree: int) -> int:

@@ -195,14 +195,13 @@ class Runner:
                        feasible=ok)
 
         tol = self.opts.rel_tol if self.opts.ls_tol is None else self.opts.ls_tol
-        if self.opts.line_search == "paper":
-            return bisection(partial(self.many, spec), lo, self.opts.delta_alpha, tol, best,
-                             self.pool.workers, report, self.expired, known)
-        width = self.widths.get(spec.kind, self.opts.delta_alpha)
+        adaptive = self.opts.line_search == "adaptive"
+        width = self.widths.get(spec.kind, self.opts.delta_alpha) if adaptive else self.opts.delta_alpha
         found = bisection(partial(self.many, spec), lo, width, tol, best, self.pool.workers, report, self.expired,
-                          known, resolution=RESOLUTION)
-        gain = (found.alpha - lo) if found is not None else 0.0
-        self.widths[spec.kind] = max(min(gain, width), FLOOR * tol * lo)
+                          known, resolution=RESOLUTION if adaptive else None)
+        if adaptive:
+            gain = (found.alpha - lo) if found is not None else 0.0
+            self.widths[spec.kind] = max(min(gain, width), FLOOR * tol * lo)
         return found
 
 
