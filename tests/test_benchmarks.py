@@ -174,3 +174,17 @@ def test_relu32_pendulum_started_and_certified_by_algorithm1():
     assert res.verdict == "LAS", res.reason
     assert res.checks["sound"] and res.checks["simulation_violations"] == 0
     assert res.region_level >= 1000.0  # problem A's first probe alpha0 + delta_alpha is certified
+
+
+@pytest.mark.slow
+def test_tanh32_pendulum_certified_from_the_iqc_ellipse():
+    """The default ``pendulum_yin`` (64 true tanh neurons, true sine): Algorithm 1 with constant multipliers of the
+    smooth functions' cuts, started from the ``iqc`` ellipse of its box, is LAS, sound and clean in simulation, and
+    its region is nearly that ellipse (measured 0.986 of the peer's lattice area; about 6 minutes)."""
+    from nnsos.problem import run_problem
+
+    res = run_problem(get_example("pendulum_yin"))
+    assert res.verdict == "LAS", res.reason
+    assert res.checks["sound"] and res.checks["simulation_violations"] == 0
+    assert res.extra["comparison"]["iqc"]["verdict"] == "LAS"
+    assert res.extra["areas"]["certified_over_peer"] >= 0.95

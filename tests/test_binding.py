@@ -158,8 +158,8 @@ def test_sequential_problem_b_fixed_multipliers():
     # a frozen multiplier whose tree uses a polynomial that is not a loop inequality is no loop data
     bad = copy.deepcopy(cert)
     factor = next(n for n in _nodes(bad["constraints"][0]["expr"]) if n["op"] == "product")["factor"]
-    mul = next(n for n in _nodes(factor) if n["op"] == "mul")
-    mul["poly"]["coefficients"][0] *= -1.0
+    family = next(n for n in _nodes(factor) if n["op"] == "gram_times")  # the tau_i g_i of m_V
+    family["polys"]["coefficients"][0] *= -1.0
     rep = bind_certificate(bad, loop, region=[], claimed=[sq_b], label="sequential")
     assert not rep["ok"] and "fixed factor" in rep["reason"]
     # a frozen Gram matrix that is not PSD makes the identity unsound in nnsos check

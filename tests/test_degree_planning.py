@@ -93,15 +93,12 @@ def test_tau_multipliers_grow_with_the_plant_and_stay_scalars_for_a_linear_one()
         sets = build_loop_sets(feedforward_loop(plant, net, ["x1", "x2"]))
         sq, _ = initial_sigma_q(sets)
         prog = build_problem_a(sets, 0.1, sq).program
-        taus = [v for v in prog.variables if v.name.startswith("tau_")]
         tau_blocks = [b for b in prog.blocks if b.name.startswith("tau_")]
-        assert sets.I0()
-        if cubic:
-            assert not taus or all(v.kind != "nonneg" for v in taus)
-            assert len(tau_blocks) == len(sets.I0())  # SOS tau_i of degree 6 - 2 - 1 -> 2
+        assert sets.I0() and len(tau_blocks) == len(sets.I0())
+        if cubic:  # SOS tau_i of degree 6 - 2 - 1 -> 2
             assert all(int(b.basis.sum(axis=1).max()) == 1 for b in tau_blocks)
-        else:
-            assert not tau_blocks and len([v for v in taus if v.kind == "nonneg"]) == len(sets.I0())
+        else:  # non-negative constants: 1x1 blocks, which the conic form puts in the non-negative cone
+            assert all(b.basis.shape[0] == 1 and not b.basis.any() for b in tau_blocks)
 
 
 def test_global_and_two_step_builders_follow_the_plant():

@@ -138,11 +138,12 @@ def test_every_setting_of_a_file_is_applied():
             "sublevel": "bisection", "bisection_steps": 11, "max_factors": 1, "bounds_box": [[-1.5, 1.5], [-1, 1]]}
     seq = {"alpha0": 0.05, "delta_alpha": 0.5, "rel_tol": 0.01, "max_iter": 4, "time_budget_s": 60, "lyapunov_degree": 4,
            "sigma_q": "quartic", "eq_degree": 2, "workers": 1, "grow": True, "families": list(FAMILIES + ("g_pairs",)),
-           "pairs_keep": 5, "ls_tol": 0.02, "line_search": "paper", "pair_degree": 2, "initial_P": [[2.0, 0.5], [0.5, 1.0]], "bounds_box": [[-1, 1], [-0.5, 0.5]],
-           "samples": 300, "steps": 9, "seed": 4}
+           "pairs_keep": 5, "ls_tol": 0.02, "line_search": "paper", "pair_degree": 2, "cut_multipliers": "constant",
+           "start": "iqc", "bounds_box": [[-1, 1], [-0.5, 0.5]], "samples": 300, "steps": 9, "seed": 4}
+    given_p = {"initial_P": [[2.0, 0.5], [0.5, 1.0]], "start": "linearisation"}  # the other start, read back below
     iqc = {"bounds_box": [[-2, 2], [-1, 1]], "logdet_steps": 2, "pairs": True, "samples": 200, "steps": 8, "seed": 5}
     assert set(flat) | {"method", "region", "box", "sequential", "iqc", "reductions"} == ANALYSIS_KEYS
-    assert set(seq) == set(file_fields(SECTION_MODELS["sequential"]))
+    assert set(seq) | set(given_p) == set(file_fields(SECTION_MODELS["sequential"]))
     assert set(iqc) == set(file_fields(SECTION_MODELS["iqc"]))
     doc = with_entry(with_entry(EXPLICIT, ("analysis", "sequential"), seq), ("analysis", "reductions"), {"facial": False})
     doc = with_entry(doc, ("analysis", "iqc"), iqc)
@@ -151,7 +152,7 @@ def test_every_setting_of_a_file_is_applied():
     prob = problem_from_dict(doc)
     for method in METHODS:
         opts = prob.settings.for_method(method, prob.region, prob.box)
-        own = {"sequential": seq, "iqc": iqc}.get(method, flat)
+        own = {"sequential": {**seq, "initial_P": None}, "iqc": iqc}.get(method, flat)
         for key in file_fields(type(opts)):
             got = getattr(opts, key)
             if key == "bounds_box":
@@ -163,6 +164,9 @@ def test_every_setting_of_a_file_is_applied():
             assert opts.reductions == Reductions(facial=False)
         assert "box" not in type(opts).model_fields or opts.box is not None
     assert len(prob.settings.for_method("local", prob.region).q) == 1
+    doc["analysis"]["sequential"] = {**seq, **given_p}
+    opts = problem_from_dict(doc).settings.for_method("sequential")
+    assert np.asarray(opts.initial_P).tolist() == given_p["initial_P"] and opts.start == "linearisation"
 
 
 def test_schema_defaults_are_the_methods_defaults():

@@ -2,7 +2,10 @@
 
 The Algorithm needs ``P > 0`` with ``P - A_lin^T P A_lin > 0`` and problem A feasible for ``(alpha_0, x^T P x)``.
 The paper takes ``P - A_lin^T P A_lin = I``. Any other ``P`` meeting the clause is as valid, and its shape
-matters: Algorithm 1 only grows the region, so it keeps the tilt of the first ellipse.
+matters: Algorithm 1 only grows the region, so it keeps the tilt of the first ellipse. :func:`iqc_start` takes
+the ellipse of method ``iqc`` (``start: iqc``): on the 64 tanh neurons of ``pendulum_yin`` the linearisation's
+ellipse admits no problem A at any level once the smooth functions' cuts have constant multipliers
+(``cut_multipliers: constant``), while the ``iqc`` ellipse is feasible at 0.975 of its own level (measured).
 :func:`inscribed_lyapunov_P` picks the largest such ellipse inside a polytope, for example the set a
 controller was designed for.
 """
@@ -12,7 +15,9 @@ import numpy as np
 import scipy.linalg as la
 from scipy.optimize import minimize
 
-from nnsos.analysis.iqc import check_quadratic_P, quadratic_form, quadratic_lyapunov_P
+from nnsos.analysis.iqc import check_quadratic_P, quadratic_form, quadratic_lyapunov_P, search_iqc
+from nnsos.analysis.options import IQCOptions
+from nnsos.analysis.progress import ProgressFn
 from nnsos.errors import InputError
 from nnsos.models.loop import NeuralLoop
 from nnsos.models.semialgebraic import LoopSets, build_loop_sets
@@ -92,6 +97,18 @@ def initial_sigma_q(sets: LoopSets, p: np.ndarray | None = None, solver: str = "
             raise InputError(f"initial_P must be a symmetric {a.shape[0]}x{a.shape[0]} matrix with P - A_lin^T P A_lin "
                              f"positive definite (smallest eigenvalue {margin:.3g})")
     return quadratic_form(sets, 0.5 * (p + p.T)), f"{note}A_lin spectral radius {rho:.4g}"
+
+
+def iqc_start(sets: LoopSets, solver: str = "clarabel", progress: ProgressFn | None = None
+              ) -> tuple[np.ndarray | None, str]:
+    """``P`` of the ``iqc`` ellipse ``{x^T P x <= 1}`` over the loop's box of cuts (method ``iqc`` with its
+    default settings), or ``None`` and the reason. Only a start: problem A at ``alpha_0`` decides, and the ENSURE
+    clause is checked on it as on a given ``initial_P``."""
+    claim = search_iqc(sets, IQCOptions(), solver, progress=progress)
+    record = claim.extra.get("iqc")
+    if record is None:
+        return None, f"start 'iqc': no quadratic-constraint ellipse ({claim.failure or claim.solver_status})"
+    return np.asarray(record["P"], dtype=float), f"start: the iqc ellipse (area {record['ellipse_area']:.4g})"
 
 
 def inscribed_lyapunov_P(a_lin: np.ndarray, halfspaces: np.ndarray, margin: float = 1e-3) -> np.ndarray:

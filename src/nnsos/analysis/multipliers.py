@@ -54,13 +54,14 @@ def sos_times(prog: SOSProgram, g: Polynomial, target_degree: int, variables: Se
     return sigma * g
 
 
-def sos_times_all(prog: SOSProgram, gs: PolyBatch | Sequence[Polynomial], target_degree: int, names: Sequence[str],
-                  variables: Sequence[int] | None = None, no_constant: bool = True,
+def sos_times_all(prog: SOSProgram, gs: PolyBatch | Sequence[Polynomial], target_degree: int | Sequence[int],
+                  names: Sequence[str], variables: Sequence[int] | None = None, no_constant: bool = True,
                   factors: Sequence[tuple[int, ...]] | None = None) -> list[AffinePoly]:
-    """``sum_i sigma_i g_i`` for a whole family, each ``sigma_i`` planned as in :func:`sos_times`: the ``g_i``
-    whose multipliers share a basis become one batch (:meth:`~nnsos.sos.program.SOSProgram.sos_times_batch`),
-    so the build does no work per multiplier. Returns one term per batch; ``factors`` (per ``g_i``, the loop
-    inequalities it is the product of) is passed on as the binding's hint."""
+    """``sum_i sigma_i g_i`` for a whole family, each ``sigma_i`` planned as in :func:`sos_times` (against
+    ``target_degree``, one for all or one per member): the ``g_i`` whose multipliers share a basis become one
+    batch (:meth:`~nnsos.sos.program.SOSProgram.sos_times_batch`), so the build does no work per multiplier.
+    Returns one term per batch; ``factors`` (per ``g_i``, the loop inequalities it is the product of) is passed
+    on as the binding's hint."""
     batch = gs if isinstance(gs, PolyBatch) else PolyBatch.of(gs, prog.nvars)
     if len(batch) == 0:
         return []
@@ -70,7 +71,8 @@ def sos_times_all(prog: SOSProgram, gs: PolyBatch | Sequence[Polynomial], target
     np.maximum.at(degree, owner, row_degree)
     at_zero = np.zeros(len(batch), dtype=bool)
     at_zero[owner[row_degree == 0]] = True
-    plans = [_sigma_degrees(target_degree, int(d), bool(z), no_constant) for d, z in zip(degree, at_zero)]
+    targets = np.broadcast_to(np.asarray(target_degree, dtype=np.int64), degree.shape)
+    plans = [_sigma_degrees(int(t), int(d), bool(z), no_constant) for t, d, z in zip(targets, degree, at_zero)]
     return [prog.sos_times_batch(monomials(prog.nvars, top, low, variables), batch.take(idx), [names[i] for i in idx],
                                  None if factors is None else [factors[i] for i in idx])
             for (low, top), idx in _by_plan(plans)]

@@ -173,6 +173,10 @@ class SequentialOptions(SimulationCheck):
     pair_degree: int = _degree(PAIR_DEGREE, "with g_pairs: degree budget of the pair terms sigma_ij g_i g_j (4: "
                                             "quadratic SOS multipliers; 2: a non-negative constant per pair, the "
                                             "quadratic constraints of iqc)")
+    cut_multipliers: Literal["sos", "constant"] = Field(
+        "sos", description="multipliers of the inequalities of degree 2 or more in the lifting variables (the cuts "
+                           "of smooth functions): sos (polynomials in the state, and tau_i g_i q terms) or constant "
+                           "(one non-negative constant each: the remainder keeps the size it has for ReLU networks)")
     pairs_keep: int | None = Field(
         None, strict=True, ge=1, description="with g_pairs: each line search after the first keeps only that many "
                                              "products, those with the largest multiplier trace (a sub-family: "
@@ -186,6 +190,9 @@ class SequentialOptions(SimulationCheck):
     initial_P: SquareMatrix | None = Field(
         None, description="n x n P replacing the paper's P - A_lin^T P A_lin = I; must satisfy the ENSURE "
                           "clause P - A_lin^T P A_lin > 0", json_schema_extra={"file": "matrix"})
+    start: Literal["linearisation", "iqc"] = Field(
+        "linearisation", description="the first sigma_q = x^T P x: linearisation (the paper's P, or initial_P) or "
+                                     "iqc (the ellipse {x^T P x <= 1} of method iqc over bounds_box, found first)")
     bounds_box: Box | None = Field(
         None, description="box of states: each ReLU that may switch there gets its chord and each smooth function "
                           "its local sector and Taylor cuts (interval bounds), and problems A and B prove the region "
@@ -193,6 +200,15 @@ class SequentialOptions(SimulationCheck):
         json_schema_extra={"file": "box"})
     box: Box | None = _from_entry("analysis.box", BOX_TEXT, default=None)
     reductions: Reductions = _from_entry("analysis.reductions", REDUCTIONS_TEXT, default_factory=Reductions)
+
+    @model_validator(mode="after")
+    def _one_start(self) -> "SequentialOptions":
+        """``start: iqc`` finds its own ``P`` over ``bounds_box``: neither ``initial_P`` nor a missing box."""
+        if self.start == "iqc" and self.initial_P is not None:
+            raise ValueError("start 'iqc' finds P itself: leave initial_P unset, or use start 'linearisation'")
+        if self.start == "iqc" and self.bounds_box is None:
+            raise ValueError("start 'iqc' needs bounds_box (the box of the local sectors of the iqc ellipse)")
+        return self
 
 
 class IQCOptions(SimulationCheck):

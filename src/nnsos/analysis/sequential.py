@@ -18,7 +18,8 @@ from functools import cached_property, partial
 
 import numpy as np
 
-from nnsos.analysis.initial import initial_sigma_q
+from nnsos.analysis.initial import initial_sigma_q, iqc_start
+from nnsos.errors import InputError
 from nnsos.analysis.line_search import Evaluator, bisection
 from nnsos.analysis.options import SequentialOptions
 from nnsos.analysis.claim import Claim, Proof, SearchClock
@@ -209,9 +210,19 @@ def algorithm1(sets: LoopSets, opts: SequentialOptions, solver: str = "clarabel"
                progress: ProgressFn | None = None) -> tuple[Step | None, Trace, str]:
     """Run Algorithm 1; returns the last certified step (or ``None``), the trace and a message."""
     trace = Trace()
-    sq, msg = initial_sigma_q(sets, opts.initial_P, solver)
+    if opts.start == "iqc":
+        p, msg = iqc_start(sets, solver, progress)
+        if p is None:
+            return None, trace, msg
+        try:
+            sq, msg = initial_sigma_q(sets, p, solver)
+        except InputError as exc:  # the found P, not the user's: a reason, not an input error
+            return None, trace, f"start 'iqc': the ellipse's P is no start ({exc})"
+    else:
+        sq, msg = initial_sigma_q(sets, opts.initial_P, solver)
     if sq is None:
         return None, trace, msg
+    Emitter(progress, method="sequential")("step", f"sequential: first sigma_q = x^T P x: {msg}", start=opts.start)
     with Evaluator[Attempt](opts.workers) as pool:
         run = Runner(sets, opts, solver, sopts or {}, trace, pool, progress)
         return iterate(run, sq, opts, trace, progress)

@@ -95,6 +95,10 @@ class SDPShape:
         Multiplier families (:data:`FAMILIES`, :data:`OPTIONAL_FAMILIES`).
     pair_degree
         Degree budget of the pair terms ``sigma_ij g_i g_j`` (:data:`PAIR_DEGREE`).
+    cut_multipliers
+        ``"sos"``: every ``g_i`` gets an SOS multiplier sized to the identity (and a ``tau_i g_i q`` term when
+        ``g_i(0) = 0``); ``"constant"``: the inequalities of degree 2 or more in the lifting variables (the cuts
+        of smooth functions, :func:`constant_cuts`) get one non-negative constant each and no ``g_i q`` term.
     reductions
         Newton pruning and state-only multipliers (:mod:`nnsos.analysis.reductions`).
     """
@@ -104,13 +108,14 @@ class SDPShape:
     eq_degree: int = 0
     families: frozenset[str] = frozenset(FAMILIES)
     pair_degree: int = PAIR_DEGREE
+    cut_multipliers: str = "sos"
     reductions: Reductions = Reductions()
 
     @classmethod
     def from_options(cls, opts: "SequentialOptions") -> "SDPShape":
         """The shape Algorithm 1's settings ask for."""
         return cls(opts.lyapunov_degree, opts.sigma_q, opts.eq_degree, frozenset(opts.families), opts.pair_degree,
-                   opts.reductions)
+                   opts.cut_multipliers, opts.reductions)
 
 
 @dataclass(frozen=True)
@@ -210,6 +215,25 @@ def sigma_q_basis(nz: int, n: int, kind: str) -> np.ndarray:
     raise ValueError(f"sigma_q basis: expected 'quadratic', 'quartic' or 'quartic_sparse', got {kind!r}")
 
 
+def constant_cuts(sets: LoopSets, shape: SDPShape) -> frozenset[int]:
+    """Indices of the inequalities whose multipliers are non-negative constants (``cut_multipliers:
+    constant``): those of degree 2 or more in the lifting variables.
+
+    Such a ``g_i`` times a multiplier in the state, or times ``q``, has terms ``x_k x_l dlambda_i dlambda_j``
+    that only monomials ``x_k dlambda_i`` of the remainder can match: on the 64 tanh neurons of ``pendulum_yin``
+    they grow the remainder from 70 to 200 monomials. With constants the remainder basis stays ``[x, dlambda,
+    x^2]``, as for ReLU networks, whose inequalities are linear.
+    """
+    if shape.cut_multipliers != "constant":
+        return frozenset()
+    return frozenset(i for i, gi in enumerate(sets.g) if gi.nterms and int(gi.exps[:, sets.n:].sum(axis=1).max()) >= 2)
+
+
+def _targets(sets: LoopSets, target: int, constant: frozenset[int]) -> list[int]:
+    """Per inequality, the degree its multiplier is planned against: ``deg g_i`` (a constant) for ``constant``."""
+    return [gi.degree if i in constant else target for i, gi in enumerate(sets.g)]
+
+
 def _remainder(prog: SOSProgram, identity: AffinePoly, name: str, reductions: Reductions) -> None:
     """Remainder SOS block on the monomials of half the identity's Newton polytope."""
     basis = remainder_basis(identity, prog.nvars, identity_degree(identity), 0, reductions.newton)
@@ -249,8 +273,10 @@ def add_identities(prog: SOSProgram, sets: LoopSets, v: AffinePoly, sigma_q: Mul
     target = identity_degree(lhs, dq)
     terms: list[AffinePoly | None] = [dq]
     singles = [(i,) for i in range(len(sets.g))]
+    constant = constant_cuts(sets, shape)
     if "sos_times_g" in shape.families:
-        terms += sos_times_all(prog, sets.g, target, [f"sigma_g{i}" for i in range(len(sets.g))], mult, factors=singles)
+        terms += sos_times_all(prog, sets.g, _targets(sets, target, constant),
+                               [f"sigma_g{i}" for i in range(len(sets.g))], mult, factors=singles)
     eq_dec = shape.eq_degree + plan.decrease_excess()
     terms += free_times_all(prog, sets.h, [min(target, hk.degree + eq_dec) for hk in sets.h],
                             [f"p_h{k}" for k in range(len(sets.h))], mult)
@@ -270,8 +296,9 @@ def add_identities(prog: SOSProgram, sets: LoopSets, v: AffinePoly, sigma_q: Mul
     bar_lhs = q_next - _times_q(m_q, q)
     tb = identity_degree(bar_lhs)
     eq_inv = shape.eq_degree + plan.invariance_excess()
-    bterms: list[AffinePoly | None] = list(sos_times_all(prog, sets.g, tb, [f"mu_g{i}" for i in range(len(sets.g))],
-                                                         mult, no_constant=False, factors=singles))
+    bterms: list[AffinePoly | None] = list(sos_times_all(prog, sets.g, _targets(sets, tb, constant),
+                                                         [f"mu_g{i}" for i in range(len(sets.g))], mult,
+                                                         no_constant=False, factors=singles))
     bterms += free_times_all(prog, sets.h, [min(tb, hk.degree + eq_inv) for hk in sets.h],
                              [f"r_h{k}" for k in range(len(sets.h))], mult)
     bterms += pair_terms(min(tb, shape.pair_degree + plan.invariance_excess()), "mu", False)
@@ -294,19 +321,20 @@ def _decision_multipliers(prog: SOSProgram, sets: LoopSets, plan: DegreePlan, sh
                           ) -> tuple[AffinePoly, AffinePoly, list[Multiplier]]:
     """Problem A's ``m_V = sum_{i in I_0} tau_i g_i + x^T S x``, ``m_Q`` SOS and ``c_k >= 0``, sized by ``plan``.
 
-    ``tau_i`` is a scalar when the plan leaves no degree for more (a linear plant), else an SOS polynomial of
-    degree ``D - deg q - deg g_i``; ``S`` spans ``D - deg q`` and ``m_Q`` ``D_inv - deg q``.
+    ``tau_i`` is a non-negative constant (a 1x1 Gram block, in the non-negative cone) when the plan leaves no
+    degree for more (a linear plant), else an SOS polynomial of degree ``D - deg q - deg g_i``; the ``tau_i g_i``
+    are one batch (:func:`~nnsos.analysis.multipliers.sos_times_all`). ``S`` spans ``D - deg q`` and ``m_Q``
+    ``D_inv - deg q``.
     """
     state = range(sets.n)
     mult = state if shape.reductions.state_multipliers else range(sets.nz)
     top_v, top_q = (plan.decrease() - plan.q) // 2, (plan.invariance() - plan.q) // 2
     taus: list[AffinePoly | None] = []
     if "g_times_q" in shape.families:
-        for i in sets.I0():
-            top = (plan.decrease() - plan.q - sets.g[i].degree) // 2
-            tau = (prog.scalar(f"tau_{i}", nonneg=True) if top <= 0
-                   else prog.sos_poly(monomials(sets.nz, top, 0, mult), f"tau_{i}")[0])
-            taus.append(tau * sets.g[i])
+        constant = constant_cuts(sets, shape)
+        idx = [i for i in sets.I0() if i not in constant]
+        taus += sos_times_all(prog, [sets.g[i] for i in idx], plan.decrease() - plan.q, [f"tau_{i}" for i in idx],
+                              mult, no_constant=False, factors=[(i,) for i in idx])
     s_mat = prog.sos_poly(monomials(sets.nz, top_v, 1, state), "S")[0] if "xSx_times_q" in shape.families else None
     m_v = accumulate(taus + [s_mat], prog)
     m_q, _ = prog.sos_poly(monomials(sets.nz, top_q, 0, state), "m_Q")

@@ -53,21 +53,31 @@ def controller(variant: str = "tanh32") -> FeedForward:
     return FeedForward.from_csv_dir(data_dir("pendulum-yin2021") / variant, ACTIVATIONS[variant])
 
 
-KINKED_PAIRS: dict[str, dict] = {"relu32": {"families": FAMILIES + ("g_pairs",), "pair_degree": 2, "pairs_keep": 512,
-                                            "alpha0": 1.0, "delta_alpha": 1000.0, "time_budget_s": 300.0}}
-"""Algorithm 1's settings for the variants whose neurons all sit at their kinks at the equilibrium: the products
-``g_i g_j`` of the linear inequalities with a non-negative constant each (the quadratic constraints that give the
-start its common quadratic Lyapunov function, :func:`nnsos.analysis.iqc.quadratic_lyapunov_P`; without them
-problem A was infeasible down to ``alpha = 6.1e-6`` on relu32: multipliers of single inequalities cannot relate
-two neurons that switch together), levels on the scale of that start (its ``sigma_q`` has coefficients up to
-6e4: at the paper's ``alpha = 1.1`` the region is 2.8e-4 in area, at ``1001`` 0.25, both certified; measured)
-and a budget that keeps the example under 10 minutes (each SDP with all 8,128 products takes about a minute)."""
+VARIANT_SEQUENTIAL: dict[str, dict] = {
+    "tanh32": {"cut_multipliers": "constant", "start": "iqc", "alpha0": 0.9, "delta_alpha": 0.1,
+               "time_budget_s": 300.0},
+    "relu32": {"families": FAMILIES + ("g_pairs",), "pair_degree": 2, "pairs_keep": 512, "alpha0": 1.0,
+               "delta_alpha": 1000.0, "time_budget_s": 300.0}}
+"""Algorithm 1's settings per variant (measured; each keeps the example under 10 minutes).
+
+* ``tanh32``: the smooth functions' cuts with one non-negative constant each (``cut_multipliers: constant``; with
+  polynomial multipliers the decrease remainder has 200 monomials and the size guard refuses problem A, an
+  estimated 24 GB), started from the ``iqc`` ellipse (``start: iqc``; from the linearisation's ellipse problem A
+  is then infeasible down to ``alpha = 2.4e-5``), its levels on the ellipse's scale (level 1).
+* ``relu32`` (every neuron at its kink at the equilibrium): the products ``g_i g_j`` of the linear inequalities
+  with a non-negative constant each (the quadratic constraints that give the start its common quadratic Lyapunov
+  function, :func:`nnsos.analysis.iqc.quadratic_lyapunov_P`; without them problem A was infeasible down to
+  ``alpha = 6.1e-6``: multipliers of single inequalities cannot relate two neurons that switch together), levels
+  on the scale of that start (its ``sigma_q`` has coefficients up to 6e4: at the paper's ``alpha = 1.1`` the
+  region is 2.8e-4 in area, at ``1001`` 0.25, both certified) and a budget (each SDP with all 8,128 products
+  takes about a minute).
+"""
 
 
 def problem(variant: str = "tanh32") -> Problem:
     """Algorithm 1 over :data:`BOUNDS_BOX`, compared with the ``iqc`` ellipse over the same box."""
     seq = {"bounds_box": BOUNDS_BOX, "rel_tol": 0.01, "ls_tol": 0.01, "time_budget_s": 480.0,
-           **KINKED_PAIRS.get(variant, {})}
+           **VARIANT_SEQUENTIAL.get(variant, {})}
     settings = Settings(sequential=SequentialOptions(**seq),
                         iqc=IQCOptions(bounds_box=BOUNDS_BOX))
     name = "pendulum_yin" if variant == "tanh32" else f"pendulum_yin_{variant}"
