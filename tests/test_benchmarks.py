@@ -177,14 +177,29 @@ def test_relu32_pendulum_started_and_certified_by_algorithm1():
 
 
 @pytest.mark.slow
-def test_tanh32_pendulum_certified_from_the_iqc_ellipse():
-    """The default ``pendulum_yin`` (64 true tanh neurons, true sine): Algorithm 1 with constant multipliers of the
-    smooth functions' cuts, started from the ``iqc`` ellipse of its box, is LAS, sound and clean in simulation, and
-    its region is nearly that ellipse (measured 0.986 of the peer's lattice area; about 6 minutes)."""
+@pytest.mark.parametrize("name", ["pendulum_yin", "pendulum_yin_leaky_relu32"])
+def test_yin_pendulum_certified_from_the_iqc_ellipse(name):
+    """The tanh32 (64 true tanh neurons, constant multipliers of the cuts) and leaky_relu32 (kinks, pair products)
+    variants on the true pendulum: Algorithm 1 started from the ``iqc`` ellipse of its box is LAS, sound and clean
+    in simulation, and its region is nearly that ellipse (measured 0.986 and 1.01 of the peer's lattice area; about
+    6 minutes each)."""
     from nnsos.problem import run_problem
 
-    res = run_problem(get_example("pendulum_yin"))
+    res = run_problem(get_example(name))
     assert res.verdict == "LAS", res.reason
     assert res.checks["sound"] and res.checks["simulation_violations"] == 0
     assert res.extra["comparison"]["iqc"]["verdict"] == "LAS"
     assert res.extra["areas"]["certified_over_peer"] >= 0.95
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, ratio", [("pendulum_lsnc", 0.24), ("path_tracking_lsnc", 0.24)])
+def test_lsnc_benchmarks_certified_with_their_measured_ratio(name, ratio):
+    """Both Yang et al. benchmarks: LAS, sound, clean in simulation, and at least the ratio to the peer's area
+    measured at this stop (0.249 and 0.244; about 40 s each)."""
+    from nnsos.problem import run_problem
+
+    res = run_problem(get_example(name))
+    assert res.verdict == "LAS", res.reason
+    assert res.checks["sound"] and res.checks["simulation_violations"] == 0
+    assert res.extra["areas"]["certified_over_peer"] >= ratio

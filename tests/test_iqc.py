@@ -9,6 +9,7 @@ import pytest
 from nnsos.analysis.initial import initial_sigma_q, kinks_at_equilibrium
 from nnsos.analysis.iqc import quadratic_lyapunov_P
 from nnsos.analysis.options import IQCOptions, Settings
+from nnsos.errors import InputError
 from nnsos.models.activations import ReLU
 from nnsos.models.loop import NeuralLoop
 from nnsos.models.semialgebraic import build_loop_sets
@@ -100,3 +101,18 @@ def test_constant_pair_multipliers_start_algorithm1_where_single_ones_cannot():
     sdp = build_problem_a(sets, 0.1, sq, SDPShape(families=frozenset(paired["families"]), pair_degree=2))
     sizes = {sdp.program.blocks[k].size for ids in sdp.pair_blocks.values() for k in ids}
     assert sdp.pair_blocks and sizes == {1}
+
+
+def test_given_start_on_a_kink_is_checked_whatever_its_scale():
+    """Being a common quadratic Lyapunov function does not depend on the scale of ``P``: on x+ = 0.5 x - 0.3 relu(x)
+    (slopes 0.2 and 0.5) every ``P > 0`` is one, the small ``P`` of an ellipse on level 1 included; with slope 1.3
+    on one side none is."""
+    stable = build_loop_sets(_one_neuron(ReLU(), -0.3))
+    for scale in (1e-4, 1.0, 1e4):
+        sq, why = initial_sigma_q(stable, np.array([[scale]]))
+        assert sq is not None and "common quadratic Lyapunov function near 0" in why
+        assert sq.coefficient([2] + [0] * (stable.nz - 1)) == pytest.approx(scale)
+    unstable = build_loop_sets(_one_neuron(ReLU(), 0.8))
+    for scale in (1e-4, 1.0):
+        with pytest.raises(InputError, match="common quadratic Lyapunov function"):
+            initial_sigma_q(unstable, np.array([[scale]]))

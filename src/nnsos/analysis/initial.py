@@ -84,7 +84,7 @@ def initial_sigma_q(sets: LoopSets, p: np.ndarray | None = None, solver: str = "
                 raise InputError(f"initial_P: {why}, so it must be a symmetric {a.shape[0]}x{a.shape[0]} common "
                                  "quadratic Lyapunov function of the loop's quadratic constraints near 0; this one is "
                                  "not")
-            return quadratic_form(sets, sym), f"{why}; initial_P is a common quadratic Lyapunov function near 0"
+            return quadratic_form(sets, sym), f"{why}; the given P is a common quadratic Lyapunov function near 0"
     if rho >= 1.0 - 1e-9:  # (without kinks the loop near 0 is its linearisation: no quadratic V exists)
         return None, f"{note}the linearisation at the origin has spectral radius {rho:.10g} >= 1: no initial solution"
     if p is None:

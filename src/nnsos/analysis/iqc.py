@@ -47,6 +47,8 @@ BOX_SHRINK = 1.0 - 1e-3
 MARGINS = (1e-3, 1e-2, 5e-2)
 """The certified ``V`` is ``(1 + margin)`` times the (rescaled) optimum, so that its identities hold with a PSD
 margin: the first margin whose feasibility solve passes the certificate check."""
+CHECK_MARGIN = 1e-3
+"""Relative decrease :func:`check_quadratic_P` requires: ``V(x) - V(x+) >= CHECK_MARGIN lambda_min(P) ||x||^2``."""
 SEARCH_MARGIN = 1e-3
 """Decrease margin of the search (small, so that the box and not the margin sets the scale of ``P``; with ``1e-6``
 the rescaled certificate of the 64-neuron pendulum was too badly scaled to check). The certificate is
@@ -249,6 +251,11 @@ def quadratic_lyapunov_P(sets: LoopSets, solver: str = "clarabel", pairs: bool =
 
 
 def check_quadratic_P(sets: LoopSets, p: np.ndarray, solver: str = "clarabel", pairs: bool = True) -> bool:
-    """Whether ``x^T P x`` satisfies the decrease identity of :func:`build_qc_program` (multipliers exist)."""
-    prog, _ = build_qc_program(sets, pairs, fixed_v=quadratic_form(sets, p))
+    """Whether ``x^T P x`` satisfies the decrease identity of :func:`build_qc_program` (multipliers exist), with the
+    scale-free margin ``CHECK_MARGIN lambda_min(P) ||x||^2 <= CHECK_MARGIN V``: being a common quadratic Lyapunov
+    function does not depend on the scale of ``P`` (the ``iqc`` ellipse's ``P``, on level 1, is small)."""
+    low = float(np.linalg.eigvalsh(0.5 * (p + p.T)).min())
+    if not low > 0:
+        return False
+    prog, _ = build_qc_program(sets, pairs, fixed_v=quadratic_form(sets, p), margin=CHECK_MARGIN * low)
     return prog.solve(solver).ok

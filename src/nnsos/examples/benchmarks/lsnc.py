@@ -99,9 +99,15 @@ def _problem(name: str, bench: Benchmark, expressions: PlantExpressions, bounds_
 
 def pendulum_problem() -> Problem:
     """Algorithm 1 on the pendulum of ``pendulum-lsnc2024`` from the paper's start ``P - A^T P A = I`` (started from
-    the peer's ``P`` scaled to level 1, problem A is infeasible down to alpha = 6e-6)."""
-    return _problem("pendulum_lsnc", PENDULUM, pendulum_plant(), np.array([6.0, 12.0]), rel_tol=0.01,
-                    ls_tol=0.01, time_budget_s=480.0)
+    the peer's ``P`` scaled to level 1, problem A is infeasible down to alpha = 6e-6; the ``iqc`` start finds no
+    ellipse), with problem B's growth objective (``grow``) and cuts over ``|theta| <= 1.6``, ``|w| <= 12``.
+
+    Certified areas measured in the box (one run each): cuts over ``[-6, 6] x [-12, 12]`` 8.19 (``grow`` off);
+    over ``|theta| <=`` 1.2 / 1.5 / 2 with ``grow`` off 13.2 / 11.2 / 10.4; with ``grow`` on 12.6 / 14.7 / 10.9,
+    1.4 / 1.6 / 1.8 14.0 / 15.1 / 12.1, and ``|w| <= 16`` (1.6) 14.8. Tighter cuts let the thin ellipse grow
+    until its ``theta`` extent (1.3 at 1.5) nears the box; ``lyapunov_degree: 4`` gave 10.3 at 1.5."""
+    return _problem("pendulum_lsnc", PENDULUM, pendulum_plant(), np.array([1.6, 12.0]), rel_tol=0.01,
+                    ls_tol=0.01, time_budget_s=480.0, grow=True)
 
 
 def path_tracking_problem() -> Problem:

@@ -53,24 +53,30 @@ def controller(variant: str = "tanh32") -> FeedForward:
     return FeedForward.from_csv_dir(data_dir("pendulum-yin2021") / variant, ACTIVATIONS[variant])
 
 
+IQC_START = {"start": "iqc", "alpha0": 0.9, "delta_alpha": 0.1}
+"""Algorithm 1 from the ``iqc`` ellipse ``{x^T P x <= 1}`` of its box, its levels on that ellipse's scale."""
+KINK_PAIRS = {"families": FAMILIES + ("g_pairs",), "pair_degree": 2, "pairs_keep": 512}
+"""The products ``g_i g_j`` of the linear inequalities with a non-negative constant each: the quadratic constraints
+that relate two neurons switching together at their kinks (multipliers of single inequalities cannot)."""
 VARIANT_SEQUENTIAL: dict[str, dict] = {
-    "tanh32": {"cut_multipliers": "constant", "start": "iqc", "alpha0": 0.9, "delta_alpha": 0.1,
-               "time_budget_s": 300.0},
-    "relu32": {"families": FAMILIES + ("g_pairs",), "pair_degree": 2, "pairs_keep": 512, "alpha0": 1.0,
-               "delta_alpha": 1000.0, "time_budget_s": 300.0}}
-"""Algorithm 1's settings per variant (measured; each keeps the example under 10 minutes).
+    "tanh32": {"cut_multipliers": "constant", **IQC_START, "time_budget_s": 300.0},
+    "relu32": {**KINK_PAIRS, "alpha0": 1.0, "delta_alpha": 1000.0, "time_budget_s": 300.0},
+    "leaky_relu32": {**KINK_PAIRS, **IQC_START, "time_budget_s": 300.0}}
+"""Algorithm 1's settings per variant (measured, one run each; each keeps the example under 10 minutes).
 
 * ``tanh32``: the smooth functions' cuts with one non-negative constant each (``cut_multipliers: constant``; with
   polynomial multipliers the decrease remainder has 200 monomials and the size guard refuses problem A, an
-  estimated 24 GB), started from the ``iqc`` ellipse (``start: iqc``; from the linearisation's ellipse problem A
-  is then infeasible down to ``alpha = 2.4e-5``), its levels on the ellipse's scale (level 1).
-* ``relu32`` (every neuron at its kink at the equilibrium): the products ``g_i g_j`` of the linear inequalities
-  with a non-negative constant each (the quadratic constraints that give the start its common quadratic Lyapunov
-  function, :func:`nnsos.analysis.iqc.quadratic_lyapunov_P`; without them problem A was infeasible down to
-  ``alpha = 6.1e-6``: multipliers of single inequalities cannot relate two neurons that switch together), levels
-  on the scale of that start (its ``sigma_q`` has coefficients up to 6e4: at the paper's ``alpha = 1.1`` the
-  region is 2.8e-4 in area, at ``1001`` 0.25, both certified) and a budget (each SDP with all 8,128 products
-  takes about a minute).
+  estimated 24 GB), from the ``iqc`` ellipse (from the linearisation's ellipse problem A is then infeasible down
+  to ``alpha = 2.4e-5``): LAS on 0.975 of that ellipse.
+* ``relu32`` (every neuron at its kink at the equilibrium; ``iqc`` finds no ellipse over the box): the pair
+  products, from the common quadratic Lyapunov function of the kinked loop near 0
+  (:func:`nnsos.analysis.iqc.quadratic_lyapunov_P`; without the pairs problem A was infeasible down to
+  ``alpha = 6.1e-6``), levels on the scale of that start (its ``sigma_q`` has coefficients up to 6e4: at the
+  paper's ``alpha = 1.1`` the region is 2.8e-4 in area, at ``1001`` 0.25, both certified) and a budget (each SDP
+  with all 8,128 products takes about a minute).
+* ``leaky_relu32`` (kinks too, slope 0.6 below them): the pair products from the ``iqc`` ellipse, which it
+  certifies whole (area 10.0 against the ellipse's 9.90 on the lattice); from the kinked loop's start it reached
+  2.56 when the budget ended it.
 """
 
 
