@@ -99,6 +99,43 @@ def test_scs_conventions() -> None:
     assert s["time_limit_secs"] == 2.0 and s["acceleration_lookback"] == 5
 
 
+def test_clarabel_solves_2x2_blocks_as_second_order_cones() -> None:
+    from nnsos.poly.affine import AffinePoly
+    from nnsos.poly.basis import monomials
+    from nnsos.poly.polynomial import Polynomial
+    from nnsos.solvers.clarabel_backend import PSD2_TO_SOC, variable_cones
+    from nnsos.solvers.standard_form import ConicData
+    import scipy.sparse as sp
+
+    rng = np.random.default_rng(3)
+    for _ in range(200):  # (a + c, a - c, 2b) in the second-order cone exactly when [[a, b], [b, c]] is PSD
+        q = rng.standard_normal((2, 2))
+        q = q + q.T
+        t = PSD2_TO_SOC @ svec(q)
+        if abs(np.linalg.eigvalsh(q).min()) > 1e-9:
+            assert (t[0] >= np.linalg.norm(t[1:])) == (np.linalg.eigvalsh(q).min() >= 0)
+    data = ConicData(np.zeros(15), 0.0, sp.csr_matrix((0, 15)), np.zeros(0), 1, 2, [2, 3, 2])
+    t_op, kinds = variable_cones(data, True)
+    assert kinds == [("nonneg", 2), ("soc", 3), ("psd", 3), ("soc", 3)]
+    x = rng.standard_normal(15)
+    tx = t_op @ x
+    assert np.allclose(tx[:2], x[1:3]) and np.allclose(tx[5:11], x[6:12])
+    assert np.allclose(tx[2:5], PSD2_TO_SOC @ x[3:6]) and np.allclose(tx[11:], PSD2_TO_SOC @ x[12:])
+    assert np.allclose(variable_cones(data, False)[0].toarray(), np.eye(15)[1:])
+
+    def largest_t(second_order: bool) -> float:  # x^2 + 2 t x + 1 is SOS on [1, x] iff |t| <= 1
+        prog = SOSProgram(1, ["x"])
+        t = prog.scalar("t")
+        prog.add_sos(t * Polynomial.from_terms([[1]], [2.0]) + Polynomial.from_terms([[2], [0]], [1.0, 1.0]),
+                     monomials(1, 1), name="pair")
+        prog.maximize(t)
+        sol = prog.solve("clarabel", second_order=second_order)
+        assert sol.status is Status.OPTIMAL and check_certificate(prog, sol.x).gram_min_eig >= -1e-7
+        return float(sol.value(t).coefs[0])
+
+    assert largest_t(True) == pytest.approx(1.0, abs=1e-6) and largest_t(False) == pytest.approx(1.0, abs=1e-6)
+
+
 def test_cvxopt_cone_matrix_and_options_untouched() -> None:
     import cvxopt.solvers
 

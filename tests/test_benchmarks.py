@@ -133,6 +133,24 @@ def test_peer_area_positive_inside_box(name, level):
     ellipse = np.pi * level / np.sqrt(np.linalg.det(p))
     assert areas["peer"] <= ellipse * 1.05
     assert 0 < areas["empirical"] <= areas["box"]
+    assert np.array_equal(post.masks["peer"], post.fields["peer"] < 0.0)
+
+
+def test_regions_figure_draws_the_regions_and_the_box_of_the_cuts(tmp_path, monkeypatch):
+    from matplotlib.figure import Figure
+
+    drawn = {}
+    monkeypatch.setattr(Figure, "savefig", lambda fig, path, **kw: drawn.update(axes=fig.axes[0], path=path))
+    problem = get_example("pendulum_lsnc")
+    post = BenchmarkAreas(problem.box, problem.postprocess.peer, problem.postprocess.step, grid=40, steps=50)
+    post(problem, AnalysisResult("not_certified", "test", "sequential", "clarabel", "n/a"))
+    post.figure(problem)(tmp_path)
+    ax = drawn["axes"]
+    labels = [line.get_label() for line in ax.get_lines()]
+    assert any("75.2487" in label for label in labels) and any("box of the cuts" in label for label in labels)
+    (box,) = ax.patches  # Algorithm 1's bounds_box, |theta| <= 1.6, |w| <= 12
+    assert box.get_xy() == pytest.approx((-1.6, -12.0)) and box.get_width() == pytest.approx(3.2)
+    assert drawn["path"] == tmp_path / "regions.png"
 
 
 def test_iqc_peer_read_from_the_comparison_record():

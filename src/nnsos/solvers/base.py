@@ -57,6 +57,10 @@ class SolverOptions:
     term_sparsity
         Let the backend drop Gram entries pinned to zero and exploit the resulting sparsity (Clarabel: its
         chordal decomposition); ``False`` keeps dense Gram blocks.
+    second_order
+        Hand 2x2 PSD blocks to the solver as second-order cones (Clarabel; the other backends keep PSD blocks).
+        Off by default: measured, it saves 0 to 5 % of Clarabel's time per SDP on the examples, whose time goes
+        to the large remainder blocks, while the slightly different points change Algorithm 1's path.
     extra
         Backend-specific settings passed through unchanged.
     """
@@ -67,6 +71,7 @@ class SolverOptions:
     verbose: bool = False
     threads: int = 1
     term_sparsity: bool = True
+    second_order: bool = False
     extra: dict = field(default_factory=dict)
 
 

@@ -10,6 +10,12 @@ term of the identity produces) is removed as a variable, so its cone row is stru
 chordal decomposition (on by default) then sees the sparsity pattern of the Gram matrices and splits each
 into clique blocks (Agler's theorem: a PSD matrix with a chordal zero pattern is a sum of PSD clique blocks),
 which keeps the removed entries exactly zero. ``SolverOptions.term_sparsity = False`` keeps every entry.
+
+Cones that fit: scalar blocks are already the non-negative cone (:mod:`nnsos.solvers.standard_form`); a 2x2
+block ``[[a, b], [b, c]]`` (svec ``(a, sqrt2 b, c)``) is PSD iff ``(a + c, a - c, 2 b)`` lies in the second-order
+cone ``a + c >= ||(a - c, 2 b)||``, so with ``SolverOptions.second_order`` its cone rows are that linear image
+(:data:`PSD2_TO_SOC`) and Clarabel solves it as a second-order cone. The variables, and so the returned point
+and every check of it, are the same.
 """
 from __future__ import annotations
 
@@ -20,6 +26,35 @@ import scipy.sparse as sp
 
 from nnsos.solvers.base import Backend, SolverOptions, SolverResult, Status, register
 from nnsos.solvers.standard_form import ConicData, svec_indices
+
+
+PSD2_TO_SOC = np.array([[1.0, 0.0, 1.0], [1.0, 0.0, -1.0], [0.0, np.sqrt(2.0), 0.0]])
+"""svec ``(a, sqrt2 b, c)`` of a 2x2 block -> ``(a + c, a - c, 2 b)``: PSD iff in the second-order cone."""
+
+
+def variable_cones(data: ConicData, psd2_as_soc: bool) -> tuple[sp.csr_matrix, list[tuple[str, int]]]:
+    """The cone rows ``T x`` of the non-free variables (``-T x + s = 0``, ``s`` in the cones) and the cones in row
+    order as ``(kind, dimension)``, ``kind`` one of ``"nonneg"``, ``"psd"`` (triangle dimension: the block size),
+    ``"soc"``: the identity, except that each 2x2 PSD block becomes :data:`PSD2_TO_SOC` of its svec when
+    ``psd2_as_soc`` (built vectorised over the blocks)."""
+    n, start = data.n, data.n_free
+    n_cone = n - start
+    sizes = np.asarray(data.psd_sizes, dtype=np.int64)
+    dims = sizes * (sizes + 1) // 2
+    offsets = start + data.n_nonneg + np.concatenate([[0], np.cumsum(dims)[:-1]]).astype(np.int64)
+    pair = offsets[sizes == 2] if psd2_as_soc else np.zeros(0, dtype=np.int64)
+    diag = np.ones(n_cone, dtype=bool)
+    for k in range(3):
+        diag[pair - start + k] = False
+    cols = np.flatnonzero(diag) + start
+    t_rows, t_cols = np.nonzero(PSD2_TO_SOC)
+    rows = np.concatenate([cols - start, (pair[:, None] - start + t_rows[None, :]).ravel()])
+    all_cols = np.concatenate([cols, (pair[:, None] + t_cols[None, :]).ravel()])
+    vals = np.concatenate([np.ones(cols.size), np.tile(PSD2_TO_SOC[t_rows, t_cols], pair.size)])
+    t = sp.csr_matrix((vals, (rows, all_cols)), shape=(n_cone, n))
+    cones = [("nonneg", data.n_nonneg)] if data.n_nonneg else []
+    cones += [("soc", 3) if (psd2_as_soc and s == 2) else ("psd", int(s)) for s in sizes]
+    return t, cones
 
 
 def pinned_psd_entries(data: ConicData) -> tuple[np.ndarray, np.ndarray]:
@@ -67,13 +102,12 @@ class ClarabelBackend(Backend):
         kept_rows = np.setdiff1d(np.arange(data.m), rows)
         kept_cols = np.setdiff1d(np.arange(n), cols)
         m = kept_rows.size
-        lower = sp.identity(n, format="csr")[data.n_free:]
+        lower, kinds = variable_cones(data, options.second_order)
         a = sp.vstack([data.A[kept_rows], -lower]).tocsc()[:, kept_cols]
         b = np.concatenate([data.b[kept_rows], np.zeros(n_cone)])
-        cones = [clarabel.ZeroConeT(m)] if m else []
-        if data.n_nonneg:
-            cones.append(clarabel.NonnegativeConeT(data.n_nonneg))
-        cones.extend(clarabel.PSDTriangleConeT(s) for s in data.psd_sizes)
+        make = {"nonneg": clarabel.NonnegativeConeT, "psd": clarabel.PSDTriangleConeT,
+                "soc": clarabel.SecondOrderConeT}
+        cones = ([clarabel.ZeroConeT(m)] if m else []) + [make[kind](dim) for kind, dim in kinds]
         settings = clarabel.DefaultSettings()
         settings.verbose = options.verbose
         settings.max_iter = options.max_iter

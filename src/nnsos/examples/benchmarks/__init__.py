@@ -105,7 +105,8 @@ class Peer:
 @dataclass
 class BenchmarkAreas:
     """Post-processing of a benchmark (module docstring): areas on a ``grid x grid`` lattice of the box and the
-    figure ``regions.png``; the masks of the last run are kept for the figure."""
+    figure ``regions.png``. Of the last run it keeps the masks (the areas) and, for the figure's smooth contours,
+    the fields ``value - level`` of the certified and the peer's region on the same lattice."""
 
     box: tuple[np.ndarray, np.ndarray]
     peer: Peer
@@ -113,16 +114,20 @@ class BenchmarkAreas:
     grid: int = 150
     steps: int = 1000
     masks: dict[str, np.ndarray] = field(default_factory=dict)
+    fields: dict[str, np.ndarray] = field(default_factory=dict)
 
     def __call__(self, problem: Problem, result: AnalysisResult) -> dict:
         pts, cell = box_grid(self.box[0], self.box[1], self.grid)
         self.masks = {"empirical": converged(self.step, pts, self.steps)}
+        self.fields = {}
         if result.region is not None and result.region_level is not None:
             sets = build_loop_sets(problem.loop)
-            self.masks["certified"] = sets.evaluator(result.region, result.region_vars)(pts) <= result.region_level
+            self.fields["certified"] = sets.evaluator(result.region, result.region_vars)(pts) - result.region_level
+            self.masks["certified"] = self.fields["certified"] <= 0.0
         p, level = self.peer.form(result)
         if p is not None:
-            self.masks["peer"] = quadratic_form(p)(pts) < level
+            self.fields["peer"] = quadratic_form(p)(pts) - level
+            self.masks["peer"] = self.fields["peer"] < 0.0
         areas: dict = {key: float(self.masks[key].sum() * cell) if key in self.masks else None
                        for key in ("certified", "peer", "empirical")}
         areas["box"] = float(np.prod(self.box[1] - self.box[0]))
@@ -134,11 +139,13 @@ class BenchmarkAreas:
                                          "level": level}}
 
     def figure(self, problem: Problem) -> Callable[[Path], Path]:
-        """The figure function of the problem (draws the masks of the last post-processing)."""
+        """The figure function of the problem (draws the regions of the last post-processing and the box of
+        Algorithm 1's cuts)."""
         from nnsos.examples.benchmarks.figure import regions_figure
 
-        return lambda out: regions_figure(self.box, self.grid, self.masks, self.peer.label, problem,
-                                          out / "regions.png")
+        cuts = problem.settings.sequential.bounds_box
+        return lambda out: regions_figure(self.box, self.grid, self.masks, self.fields, self.peer.label, problem,
+                                          out / "regions.png", cuts)
 
 
 def benchmark_problem(name: str, loop, box: tuple[np.ndarray, np.ndarray], settings, peer: Peer, step: StateFn,
