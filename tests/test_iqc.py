@@ -116,3 +116,26 @@ def test_given_start_on_a_kink_is_checked_whatever_its_scale():
     for scale in (1e-4, 1.0):
         with pytest.raises(InputError, match="common quadratic Lyapunov function"):
             initial_sigma_q(unstable, np.array([[scale]]))
+
+
+def test_the_same_search_twice_solves_once(monkeypatch):
+    """An Algorithm 1 ``start: iqc`` and the ``iqc`` peer over the same box (``pendulum_yin``) share one search: the
+    second gets a copy of the first claim, with the same ellipse; another box solves again."""
+    from nnsos.analysis.iqc import search_iqc
+    from nnsos.sos.program import SOSProgram
+
+    problem, _ = LOOPS["tanh_gas"]()
+    solves = []
+    solve = SOSProgram.solve
+    monkeypatch.setattr(SOSProgram, "solve", lambda self, *a, **k: solves.append(1) or solve(self, *a, **k))
+    box = (np.array([-2.0]), np.array([2.0]))
+    first = search_iqc(build_loop_sets(problem.loop, bounds_box=box), IQCOptions())
+    n_first = len(solves)
+    again = search_iqc(build_loop_sets(problem.loop, bounds_box=box), IQCOptions(bounds_box=box))
+    assert n_first > 0 and len(solves) == n_first
+    assert again is not first and again.extra["iqc"]["P"] == first.extra["iqc"]["P"]
+    again.extra["iqc"]["P"] = None  # a copy: changing it changes no other claim
+    assert search_iqc(build_loop_sets(problem.loop, bounds_box=box), IQCOptions()).extra["iqc"]["P"] is not None
+    smaller = (np.array([-1.0]), np.array([1.0]))
+    other = search_iqc(build_loop_sets(problem.loop, bounds_box=smaller), IQCOptions())
+    assert len(solves) > n_first and other.extra["iqc"]["P"] != first.extra["iqc"]["P"]

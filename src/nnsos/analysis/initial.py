@@ -99,12 +99,12 @@ def initial_sigma_q(sets: LoopSets, p: np.ndarray | None = None, solver: str = "
     return quadratic_form(sets, 0.5 * (p + p.T)), f"{note}A_lin spectral radius {rho:.4g}"
 
 
-def iqc_start(sets: LoopSets, solver: str = "clarabel", progress: ProgressFn | None = None
-              ) -> tuple[np.ndarray | None, str]:
+def iqc_start(sets: LoopSets, solver: str = "clarabel", solver_options: dict | None = None,
+              progress: ProgressFn | None = None) -> tuple[np.ndarray | None, str]:
     """``P`` of the ``iqc`` ellipse ``{x^T P x <= 1}`` over the loop's box of cuts (method ``iqc`` with its
     default settings), or ``None`` and the reason. Only a start: problem A at ``alpha_0`` decides, and the ENSURE
     clause is checked on it as on a given ``initial_P``."""
-    claim = search_iqc(sets, IQCOptions(), solver, progress=progress)
+    claim = search_iqc(sets, IQCOptions(), solver, solver_options, progress)
     record = claim.extra.get("iqc")
     if record is None:
         return None, f"start 'iqc': no quadratic-constraint ellipse ({claim.failure or claim.solver_status})"

@@ -28,6 +28,9 @@ function of the loop's quadratic constraints, which starts Algorithm 1 on networ
 """
 from __future__ import annotations
 
+import copy
+import hashlib
+
 import numpy as np
 
 from nnsos.analysis.claim import Claim, Proof, SearchClock
@@ -170,10 +173,42 @@ def _p_of(v: Polynomial, n: int) -> np.ndarray:
     return p
 
 
+_LAST_SEARCH: dict[bytes, Claim] = {}
+"""The last search's claim under its :func:`_search_key`: method ``iqc`` over the box of a ``start: iqc`` in the
+same run (``pendulum_yin``, its peer) solves its SDPs once."""
+
+
+def _search_key(sets: LoopSets, opts: IQCOptions, solver: str, solver_options: dict | None) -> bytes:
+    """A digest of everything :func:`search_iqc` depends on: the loop sets' polynomials, names, equilibrium and
+    box, the options ``pairs`` and ``logdet_steps``, the solver and its options."""
+    digest = hashlib.sha256(repr((sets.names, sets.n, sets.g_tags, sets.h_tags, opts.pairs, opts.logdet_steps, solver,
+                                  sorted((solver_options or {}).items()))).encode())
+    for p in [*sets.xplus, *sets.g, *sets.h]:
+        digest.update(f"{p.exps.shape}".encode() + np.ascontiguousarray(p.exps).tobytes() + p.coefs.tobytes())
+    for a in (sets.lambda0, sets.kept_neurons, *(sets.valid_box or ())):
+        digest.update(np.ascontiguousarray(a).tobytes())
+    return digest.digest()
+
+
 def search_iqc(sets: LoopSets, opts: IQCOptions, solver: str = "clarabel", solver_options: dict | None = None,
                progress: ProgressFn | None = None) -> Claim:
     """The largest invariant ellipsoid certified by quadratic constraints (module docstring): claim LAS of
-    ``{V <= gamma}``, proof ``iqc`` (identities ``decrease`` and ``in_box_<state>``; ``V_given`` pins ``V``)."""
+    ``{V <= gamma}``, proof ``iqc`` (identities ``decrease`` and ``in_box_<state>``; ``V_given`` pins ``V``).
+
+    The same search twice in a row (the same :func:`_search_key`) solves once: the second call gets a copy of the
+    first one's claim (:data:`_LAST_SEARCH`)."""
+    key = _search_key(sets, opts, solver, solver_options)
+    if key in _LAST_SEARCH:
+        Emitter(progress, method="iqc")("step", "iqc: the same program as earlier in this run; its claim reused")
+        return copy.deepcopy(_LAST_SEARCH[key])
+    claim = _search(sets, opts, solver, solver_options, progress)
+    _LAST_SEARCH.clear()
+    _LAST_SEARCH[key] = copy.deepcopy(claim)
+    return claim
+
+
+def _search(sets: LoopSets, opts: IQCOptions, solver: str, solver_options: dict | None,
+            progress: ProgressFn | None) -> Claim:
     claim = Claim("iqc", "LAS", sets, lyapunov_block=("iqc", "V"))
     try:
         hi = _symmetric_half_widths(sets)
