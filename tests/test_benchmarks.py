@@ -175,32 +175,22 @@ def test_cli_variant_selects_the_example(monkeypatch):
 
     seen = []
     monkeypatch.setattr(cli, "_run", lambda problem, *args: seen.append(problem.source))
-    res = CliRunner().invoke(cli.app, ["example", "pendulum_yin", "--variant", "relu32"])
-    assert res.exit_code == 0, res.output
-    assert seen == [{"example": "pendulum_yin_relu32"}]
+    for variant in ("relu32", "tanh32"):  # tanh32, the default variant, is pendulum_yin itself
+        res = CliRunner().invoke(cli.app, ["example", "pendulum_yin", "--variant", variant])
+        assert res.exit_code == 0, res.output
+    assert seen == [{"example": "pendulum_yin_relu32"}, {"example": "pendulum_yin"}]
+    res = CliRunner().invoke(cli.app, ["example", "pendulum_yin", "--variant", "relu64"])
+    assert res.exit_code == 2 and "unknown example 'pendulum_yin_relu64'" in res.output
 
 
 @pytest.mark.slow
-def test_relu32_pendulum_started_and_certified_by_algorithm1():
-    """Issue 15's must-show: Yin et al.'s relu32 controller (64 neurons at their kinks) on the true pendulum (sin
-    lifted, Taylor cuts over the box) is started (common quadratic Lyapunov function of the kinked loop) and
-    certified LAS by Algorithm 1 with the constant pair multipliers; the real network and plant simulated from the
-    region show no violation (about 6 minutes)."""
-    from nnsos.problem import run_method
-
-    res = run_method(get_example("pendulum_yin_relu32"), "sequential")
-    assert res.verdict == "LAS", res.reason
-    assert res.checks["sound"] and res.checks["simulation_violations"] == 0
-    assert res.region_level >= 1000.0  # problem A's first probe alpha0 + delta_alpha is certified
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize("name", ["pendulum_yin", "pendulum_yin_leaky_relu32"])
+@pytest.mark.parametrize("name", ["pendulum_yin", "pendulum_yin_leaky_relu32", "pendulum_yin_relu32"])
 def test_yin_pendulum_certified_from_the_iqc_ellipse(name):
-    """The tanh32 (64 true tanh neurons, constant multipliers of the cuts) and leaky_relu32 (kinks, pair products)
-    variants on the true pendulum: Algorithm 1 started from the ``iqc`` ellipse of its box is LAS, sound and clean
-    in simulation, and its region is nearly that ellipse (measured 0.986 and 1.01 of the peer's lattice area; about
-    6 minutes each)."""
+    """The tanh32 (64 true tanh neurons, constant multipliers of the cuts), leaky_relu32 and relu32 (64 neurons at
+    their kinks, pair products; relu32's ellipse with the pairs too) variants on the true pendulum, issue 15's
+    must-show for relu32 included: Algorithm 1 started from the ``iqc`` ellipse of its box is LAS, sound and clean
+    in simulation, and its region is nearly that ellipse (measured 0.986, 1.01 and 1.0 of the peer's lattice area;
+    5 to 8 minutes each)."""
     from nnsos.problem import run_problem
 
     res = run_problem(get_example(name))

@@ -139,8 +139,9 @@ def test_every_setting_of_a_file_is_applied():
     seq = {"alpha0": 0.05, "delta_alpha": 0.5, "rel_tol": 0.01, "max_iter": 4, "time_budget_s": 60, "lyapunov_degree": 4,
            "sigma_q": "quartic", "eq_degree": 2, "workers": 1, "grow": True, "families": list(FAMILIES + ("g_pairs",)),
            "pairs_keep": 5, "ls_tol": 0.02, "line_search": "paper", "pair_degree": 2, "cut_multipliers": "constant",
-           "start": "iqc", "bounds_box": [[-1, 1], [-0.5, 0.5]], "samples": 300, "steps": 9, "seed": 4}
-    given_p = {"initial_P": [[2.0, 0.5], [0.5, 1.0]], "start": "linearisation"}  # the other start, read back below
+           "start": "iqc", "iqc_pairs": True, "bounds_box": [[-1, 1], [-0.5, 0.5]], "samples": 300, "steps": 9,
+           "seed": 4}
+    given_p = {"initial_P": [[2.0, 0.5], [0.5, 1.0]], "start": "linearisation", "iqc_pairs": False}  # the other start
     iqc = {"bounds_box": [[-2, 2], [-1, 1]], "logdet_steps": 2, "pairs": True, "samples": 200, "steps": 8, "seed": 5}
     assert set(flat) | {"method", "region", "box", "sequential", "iqc", "reductions"} == ANALYSIS_KEYS
     assert set(seq) | set(given_p) == set(file_fields(SECTION_MODELS["sequential"]))

@@ -74,6 +74,8 @@ def test_start_iqc_settings_are_checked():
         SequentialOptions(start="iqc", initial_P=np.eye(2), bounds_box=BOX)
     with pytest.raises(ValidationError, match="needs bounds_box"):
         SequentialOptions(start="iqc")
+    with pytest.raises(ValidationError, match="needs start 'iqc'"):
+        SequentialOptions(iqc_pairs=True, bounds_box=BOX)
     with pytest.raises(ValidationError):
         SequentialOptions(cut_multipliers="diagonal")
 

@@ -210,20 +210,21 @@ def verify(problem_file: Path = typer.Argument(..., help="problem YAML file"), m
 def example(name: Optional[str] = typer.Argument(None, help="example name (see --list)"),
             list_: bool = typer.Option(False, "--list", help="list the built-in examples"),
             variant: Optional[str] = typer.Option(None, help="variant of the example: runs <name>_<variant> "
-                                                  "(e.g. pendulum_yin --variant relu32)"),
+                                                  "(e.g. pendulum_yin --variant relu32; tanh32 is "
+                                                  "pendulum_yin itself)"),
             method: Optional[str] = METHOD, solver: str = SOLVER, out: Optional[Path] = OUT,
             time_limit: Optional[float] = TIME_LIMIT, max_memory: Optional[str] = MAX_MEMORY,
             quiet: bool = QUIET, log_json: bool = LOG_JSON, profile: bool = PROFILE, debug: bool = DEBUG) -> None:
     """Run a built-in example from the paper."""
     mode = _progress_mode(quiet, log_json)
     _set_max_memory(max_memory)
-    from nnsos.examples import describe, get_example
+    from nnsos.examples import describe, example_name, get_example
 
     if list_ or name is None:
         for key, text in describe().items():
             print(f"{key:16s} {text}")
         raise typer.Exit(0)
-    _run(get_example(f"{name}_{variant}" if variant else name), method, solver, out, time_limit, mode, profile)
+    _run(get_example(example_name(name, variant)), method, solver, out, time_limit, mode, profile)
 
 
 @app.command()

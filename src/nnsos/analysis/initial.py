@@ -100,11 +100,11 @@ def initial_sigma_q(sets: LoopSets, p: np.ndarray | None = None, solver: str = "
 
 
 def iqc_start(sets: LoopSets, solver: str = "clarabel", solver_options: dict | None = None,
-              progress: ProgressFn | None = None) -> tuple[np.ndarray | None, str]:
+              progress: ProgressFn | None = None, pairs: bool = False) -> tuple[np.ndarray | None, str]:
     """``P`` of the ``iqc`` ellipse ``{x^T P x <= 1}`` over the loop's box of cuts (method ``iqc`` with its
-    default settings), or ``None`` and the reason. Only a start: problem A at ``alpha_0`` decides, and the ENSURE
-    clause is checked on it as on a given ``initial_P``."""
-    claim = search_iqc(sets, IQCOptions(), solver, solver_options, progress)
+    default settings, and ``pairs``), or ``None`` and the reason. Only a start: problem A at ``alpha_0`` decides,
+    and the ENSURE clause is checked on it as on a given ``initial_P``."""
+    claim = search_iqc(sets, IQCOptions(pairs=pairs), solver, solver_options, progress)
     record = claim.extra.get("iqc")
     if record is None:
         return None, f"start 'iqc': no quadratic-constraint ellipse ({claim.failure or claim.solver_status})"

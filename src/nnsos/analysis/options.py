@@ -193,6 +193,9 @@ class SequentialOptions(SimulationCheck):
     start: Literal["linearisation", "iqc"] = Field(
         "linearisation", description="the first sigma_q = x^T P x: linearisation (the paper's P, or initial_P) or "
                                      "iqc (the ellipse {x^T P x <= 1} of method iqc over bounds_box, found first)")
+    iqc_pairs: bool = Field(False, strict=True, description="with start iqc: the ellipse's quadratic constraints "
+                                                            "include the products of the linear inequalities (iqc "
+                                                            "option pairs; ReLU networks with kinks at 0 need them)")
     bounds_box: Box | None = Field(
         None, description="box of states: each ReLU that may switch there gets its chord and each smooth function "
                           "its local sector and Taylor cuts (interval bounds), and problems A and B prove the region "
@@ -203,11 +206,14 @@ class SequentialOptions(SimulationCheck):
 
     @model_validator(mode="after")
     def _one_start(self) -> "SequentialOptions":
-        """``start: iqc`` finds its own ``P`` over ``bounds_box``: neither ``initial_P`` nor a missing box."""
+        """``start: iqc`` finds its own ``P`` over ``bounds_box``: neither ``initial_P`` nor a missing box; ``iqc_pairs``
+        only with that start."""
         if self.start == "iqc" and self.initial_P is not None:
             raise ValueError("start 'iqc' finds P itself: leave initial_P unset, or use start 'linearisation'")
         if self.start == "iqc" and self.bounds_box is None:
             raise ValueError("start 'iqc' needs bounds_box (the box of the local sectors of the iqc ellipse)")
+        if self.iqc_pairs and self.start != "iqc":
+            raise ValueError("iqc_pairs sets the constraints of the iqc start: it needs start 'iqc'")
         return self
 
 

@@ -211,7 +211,7 @@ def algorithm1(sets: LoopSets, opts: SequentialOptions, solver: str = "clarabel"
     """Run Algorithm 1; returns the last certified step (or ``None``), the trace and a message."""
     trace = Trace()
     if opts.start == "iqc":
-        p, msg = iqc_start(sets, solver, sopts, progress)
+        p, msg = iqc_start(sets, solver, sopts, progress, opts.iqc_pairs)
         if p is None:
             return None, trace, msg
         try:

@@ -142,6 +142,16 @@ EXAMPLES: dict[str, tuple[str, Callable[[], Problem]]] = {
 }
 
 
+DEFAULT_VARIANTS = {"pendulum_yin": "tanh32"}
+"""The variant an example runs without ``--variant`` (that name selects it too)."""
+
+
+def example_name(name: str, variant: str | None = None) -> str:
+    """The registered name of ``name`` with ``variant``: ``<name>_<variant>``, or ``name`` itself for no variant
+    or its default one (:data:`DEFAULT_VARIANTS`)."""
+    return name if variant is None or DEFAULT_VARIANTS.get(name) == variant else f"{name}_{variant}"
+
+
 def get_example(name: str) -> Problem:
     """Build a built-in example by name."""
     if name not in EXAMPLES:

@@ -60,20 +60,20 @@ KINK_PAIRS = {"families": FAMILIES + ("g_pairs",), "pair_degree": 2, "pairs_keep
 that relate two neurons switching together at their kinks (multipliers of single inequalities cannot)."""
 VARIANT_SEQUENTIAL: dict[str, dict] = {
     "tanh32": {"cut_multipliers": "constant", **IQC_START, "time_budget_s": 300.0},
-    "relu32": {**KINK_PAIRS, "alpha0": 1.0, "delta_alpha": 1000.0, "time_budget_s": 300.0},
+    "relu32": {**KINK_PAIRS, **IQC_START, "iqc_pairs": True, "time_budget_s": 300.0},
     "leaky_relu32": {**KINK_PAIRS, **IQC_START, "time_budget_s": 300.0}}
 """Algorithm 1's settings per variant (measured, one run each; each keeps the example under 10 minutes).
 
 * ``tanh32``: the smooth functions' cuts with one non-negative constant each (``cut_multipliers: constant``; with
   polynomial multipliers the decrease remainder has 200 monomials and the size guard refuses problem A, an
   estimated 24 GB), from the ``iqc`` ellipse (from the linearisation's ellipse problem A is then infeasible down
-  to ``alpha = 2.4e-5``): LAS on 0.975 of that ellipse.
-* ``relu32`` (every neuron at its kink at the equilibrium; ``iqc`` finds no ellipse over the box): the pair
-  products, from the common quadratic Lyapunov function of the kinked loop near 0
-  (:func:`nnsos.analysis.iqc.quadratic_lyapunov_P`; without the pairs problem A was infeasible down to
-  ``alpha = 6.1e-6``), levels on the scale of that start (its ``sigma_q`` has coefficients up to 6e4: at the
-  paper's ``alpha = 1.1`` the region is 2.8e-4 in area, at ``1001`` 0.25, both certified) and a budget (each SDP
-  with all 8,128 products takes about a minute).
+  to ``alpha = 2.4e-5``): LAS on 0.98 of that ellipse (level 0.98125; 0.975 the stop before).
+* ``relu32`` (every neuron at its kink at the equilibrium): the pair products, from the ``iqc`` ellipse with the
+  pairs too (``iqc_pairs``; without them ``iqc`` finds no ellipse over the box), which it certifies whole (area
+  11.76, as the peer's ``iqc`` with the pairs, the same search). From the common quadratic Lyapunov function of
+  the kinked loop near 0 (:func:`nnsos.analysis.iqc.quadratic_lyapunov_P`, ``start: linearisation``) it reached
+  0.256 (levels ``alpha0 = 1``, ``delta_alpha = 1000`` on that start's scale; without the pairs problem A was
+  infeasible down to ``alpha = 6.1e-6``), each SDP with all 8,128 products taking about a minute.
 * ``leaky_relu32`` (kinks too, slope 0.6 below them): the pair products from the ``iqc`` ellipse, which it
   certifies whole (area 10.0 against the ellipse's 9.90 on the lattice); from the kinked loop's start it reached
   2.56 when the budget ended it.
@@ -81,11 +81,12 @@ VARIANT_SEQUENTIAL: dict[str, dict] = {
 
 
 def problem(variant: str = "tanh32") -> Problem:
-    """Algorithm 1 over :data:`BOUNDS_BOX`, compared with the ``iqc`` ellipse over the same box."""
+    """Algorithm 1 over :data:`BOUNDS_BOX`, compared with the ``iqc`` ellipse over the same box (with the pair
+    products where the variant's start has them, ``iqc_pairs``: then it is that start's search, run once)."""
     seq = {"bounds_box": BOUNDS_BOX, "rel_tol": 0.01, "ls_tol": 0.01, "time_budget_s": 480.0,
            **VARIANT_SEQUENTIAL.get(variant, {})}
     settings = Settings(sequential=SequentialOptions(**seq),
-                        iqc=IQCOptions(bounds_box=BOUNDS_BOX))
+                        iqc=IQCOptions(bounds_box=BOUNDS_BOX, pairs=bool(seq.get("iqc_pairs"))))
     name = "pendulum_yin" if variant == "tanh32" else f"pendulum_yin_{variant}"
     net = controller(variant)
     return benchmark_problem(name, plant_loop(plant(), net, name=name), BOX, settings,
