@@ -100,7 +100,6 @@ def test_scs_conventions() -> None:
 
 
 def test_clarabel_solves_2x2_blocks_as_second_order_cones() -> None:
-    from nnsos.poly.affine import AffinePoly
     from nnsos.poly.basis import monomials
     from nnsos.poly.polynomial import Polynomial
     from nnsos.solvers.clarabel_backend import PSD2_TO_SOC, variable_cones

@@ -189,7 +189,7 @@ def test_yin_pendulum_certified_from_the_iqc_ellipse(name):
     """The tanh32 (64 true tanh neurons, constant multipliers of the cuts), leaky_relu32 and relu32 (64 neurons at
     their kinks, pair products; relu32's ellipse with the pairs too) variants on the true pendulum, issue 15's
     must-show for relu32 included: Algorithm 1 started from the ``iqc`` ellipse of its box is LAS, sound and clean
-    in simulation, and its region is nearly that ellipse (measured 0.986, 1.01 and 1.0 of the peer's lattice area;
+    in simulation, and its region is nearly that ellipse (measured 0.993, 1.01 and 1.0 of the peer's lattice area;
     5 to 8 minutes each)."""
     from nnsos.problem import run_problem
 

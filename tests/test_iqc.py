@@ -121,9 +121,11 @@ def test_given_start_on_a_kink_is_checked_whatever_its_scale():
 def test_the_same_search_twice_solves_once(monkeypatch):
     """An Algorithm 1 ``start: iqc`` and the ``iqc`` peer over the same box (``pendulum_yin``) share one search: the
     second gets a copy of the first claim, with the same ellipse; another box solves again."""
+    from nnsos.analysis import iqc
     from nnsos.analysis.iqc import search_iqc
     from nnsos.sos.program import SOSProgram
 
+    monkeypatch.setattr(iqc, "_LAST_SEARCH", {})  # whatever an earlier test searched
     problem, _ = LOOPS["tanh_gas"]()
     solves = []
     solve = SOSProgram.solve
