@@ -40,8 +40,7 @@ def variable_cones(data: ConicData, psd2_as_soc: bool) -> tuple[sp.csr_matrix, l
     n, start = data.n, data.n_free
     n_cone = n - start
     sizes = np.asarray(data.psd_sizes, dtype=np.int64)
-    dims = sizes * (sizes + 1) // 2
-    offsets = start + data.n_nonneg + np.concatenate([[0], np.cumsum(dims)[:-1]]).astype(np.int64)
+    offsets = np.array([sl.start for sl in data.psd_slices()], dtype=np.int64)
     pair = offsets[sizes == 2] if psd2_as_soc else np.zeros(0, dtype=np.int64)
     diag = np.ones(n_cone, dtype=bool)
     for k in range(3):
