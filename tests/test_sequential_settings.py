@@ -107,7 +107,7 @@ def test_pair_pruning_keeps_the_largest_multipliers_and_stays_sound():
 
 def test_active_pairs_ranks_by_gram_trace():
     from nnsos.analysis.sequential import SequentialOptions, attempt
-    from nnsos.analysis.sequential_sdp import ProblemA
+    from nnsos.analysis.sequential_specs import ProblemA
 
     prob = _sat_lqr_relu_pair()
     sets = build_loop_sets(prob.loop)
@@ -155,6 +155,9 @@ def _oracle_run(line_search: str = "paper"):
     asked: list[tuple[str, list[float]]] = []
 
     class Oracle(Runner):
+        def prepare(self, spec):  # an oracle builds no program
+            return spec
+
         def many(self, spec, alphas):
             kind = spec.kind
             asked.append((kind, list(alphas)))
@@ -193,6 +196,9 @@ def _contracting_run(line_search: str):
     from nnsos.analysis.sequential import SequentialOptions, Trace, iterate, Runner
 
     class Oracle(Runner):
+        def prepare(self, spec):  # an oracle builds no program
+            return spec
+
         def many(self, spec, alphas):
             self.trace.sdps += len(alphas)
             start = spec.sigma_q if spec.kind == "A" else spec.previous.alpha

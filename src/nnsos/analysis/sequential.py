@@ -24,8 +24,8 @@ from nnsos.analysis.line_search import Evaluator, bisection
 from nnsos.analysis.options import SequentialOptions
 from nnsos.analysis.claim import Claim, Proof, SearchClock
 from nnsos.analysis.progress import Emitter, ProgressFn
-from nnsos.analysis.sequential_sdp import (FixedMultipliers, GrowObjective, Previous, ProblemA, ProblemB, SDPShape,
-                                          SequentialSDP, box_moments)
+from nnsos.analysis.sequential_sdp import FixedMultipliers, GrowObjective, Previous, SDPShape, SequentialSDP, box_moments
+from nnsos.analysis.sequential_specs import ProblemA, ProblemB, Spec, prepared
 from nnsos.sos.certificate import CertificateReport, check_certificate, proven_point
 from nnsos.models.activations import Activation
 from nnsos.models.semialgebraic import LoopSets
@@ -148,6 +148,15 @@ class Runner:
         self.say(stage, f"iter {self.iteration} {kind}: {text}", iteration=self.iteration, step=kind,
                  sdps=self.trace.sdps, **fields)
 
+    def prepare(self, spec: Spec) -> Spec:
+        """``spec`` with its level-free part built here once (:func:`~nnsos.analysis.sequential_specs.prepared`;
+        its seconds count as build time), so that the levels of its line search, wherever they run, build only
+        what depends on the level."""
+        t0 = time.perf_counter()
+        out = prepared(spec, self.sets, SDPShape.from_options(self.opts))
+        self.trace.timing["build_s"] += time.perf_counter() - t0
+        return out
+
     def many(self, spec: ProblemA | ProblemB, alphas: list[float]) -> list[Step | None]:
         self.event("try", spec.kind, f"solving alpha {', '.join(f'{a:.5g}' for a in alphas)}", alphas=list(alphas))
         out = self.pool.map(partial(attempt, self.sets, self.opts, self.solver, self.sopts, spec), alphas)
@@ -235,7 +244,7 @@ def iterate(run: Runner, sq: Polynomial, opts: SequentialOptions, trace: Trace, 
     ``progress`` receives an ``iteration`` event per iteration."""
     say = Emitter(progress, method="sequential")
     t0 = time.perf_counter()
-    spec_a = ProblemA(sq)
+    spec_a = run.prepare(ProblemA(sq))
     alpha = opts.alpha0
     # the ENSURE check at alpha_0 runs beside the first point of iteration 1's line search, alpha_0 + Delta
     first, top = run.many(spec_a, [alpha, alpha + opts.delta_alpha])
@@ -264,7 +273,7 @@ def iterate(run: Runner, sq: Polynomial, opts: SequentialOptions, trace: Trace, 
     for it in range(1, opts.max_iter + 1):
         run.iteration = it
         if it > 1:
-            spec_a, known = ProblemA(best.sigma_q(), best.active_pairs(opts.pairs_keep)), {}
+            spec_a, known = run.prepare(ProblemA(best.sigma_q(), best.active_pairs(opts.pairs_keep))), {}
         # the line search starts from the certified level alpha_b: it returns best when nothing above is feasible
         step_a = run.search(spec_a, alpha_b, best, known) or best
         out_of_time = run.expired()
@@ -276,6 +285,7 @@ def iterate(run: Runner, sq: Polynomial, opts: SequentialOptions, trace: Trace, 
         fixed = FixedMultipliers(step_a.frozen(step_a.sdp.m_V), step_a.frozen(step_a.sdp.m_Q),
                                  tuple(step_a.value(c) for c in step_a.sdp.m_box))
         spec_b = ProblemB(fixed, Previous(step_a.sigma_q(), step_a.alpha), step_a.active_pairs(opts.pairs_keep))
+        spec_b = spec_b if out_of_time else run.prepare(spec_b)
         step_b = None if out_of_time else run.search(spec_b, step_a.alpha, None)
         out_of_time = run.expired()
         if step_b is None and not out_of_time:  # B at exactly alpha^A is feasible in exact arithmetic (sigma_q = sigma_q^A)

@@ -35,13 +35,15 @@ degree of ``V(x+)`` and ``q(x+)`` (for ``x+ = 0.5 x + x^3`` the top term ``-v x^
 ``m_V`` of degree 4). For a linear plant (``d = 1``) the plan is the paper's: ``m_V = sum tau_i g_i + x^T S x``
 with scalars ``tau_i``, ``m_Q`` on ``[1, x]``.
 
-:func:`add_identities` states the identities for given multipliers (decision or fixed polynomials);
-:func:`build_problem_a` and :func:`build_problem_b` only choose which of them are decisions.
+:func:`level_free` states what of the identities does not depend on the level ``alpha``, for given multipliers
+(decision or fixed polynomials), and :meth:`LevelFree.at_level` adds what does; :func:`problem_a_free` and
+:func:`problem_b_free` only choose which of them are decisions. A line search builds the level-free part once
+(:mod:`nnsos.analysis.sequential_specs`).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, ClassVar
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -234,9 +236,18 @@ def _targets(sets: LoopSets, target: int, constant: frozenset[int]) -> list[int]
     return [gi.degree if i in constant else target for i, gi in enumerate(sets.g)]
 
 
-def _remainder(prog: SOSProgram, identity: AffinePoly, name: str, reductions: Reductions) -> None:
-    """Remainder SOS block on the monomials of half the identity's Newton polytope."""
-    basis = remainder_basis(identity, prog.nvars, identity_degree(identity), 0, reductions.newton)
+def _remainder(prog: SOSProgram, identity: AffinePoly, name: str, reductions: Reductions,
+               bases: dict[str, tuple[np.ndarray, np.ndarray]] | None = None) -> None:
+    """Remainder SOS block on the monomials of half the identity's Newton polytope; ``bases`` keeps the basis of
+    each identity by name with the support it was pruned for, and reuses it for an identity of the same support
+    (the same polytope: the same basis)."""
+    hit = None if bases is None else bases.get(name)
+    if hit is not None and np.array_equal(hit[0], identity.exps):
+        basis = hit[1]
+    else:
+        basis = remainder_basis(identity, prog.nvars, identity_degree(identity), 0, reductions.newton)
+        if bases is not None:
+            bases[name] = (identity.exps, basis)
     prog.add_sos(identity, basis, name)
 
 
@@ -247,31 +258,90 @@ def _times_q(m: Multiplier, q: Multiplier) -> AffinePoly:
     return q * m if isinstance(q, AffinePoly) else AffinePoly.from_poly(q * m)
 
 
-def add_identities(prog: SOSProgram, sets: LoopSets, v: AffinePoly, sigma_q: Multiplier, alpha: float,
-                   m_v: Multiplier, m_q: Multiplier, m_box: list[Multiplier], plan: DegreePlan, shape: SDPShape,
-                   pairs: frozenset[tuple[int, int]] | None = None) -> dict[tuple[int, int], list[int]]:
-    """State the decrease, invariance and box-containment identities with the given ``q``-multipliers.
+def _degree(p: Multiplier) -> int:
+    """Total degree of a (decision or fixed) polynomial's support (0 for the zero polynomial)."""
+    return int(p.exps.sum(axis=1).max()) if p.exps.shape[0] else 0
+
+
+def _product_degree(m: Multiplier, q_degree: int) -> int:
+    """Degree of ``m q`` for ``q`` of degree ``q_degree`` (0 when ``m`` is the zero polynomial)."""
+    return _degree(m) + q_degree if m.exps.shape[0] else 0
+
+
+@dataclass
+class LevelFree:
+    """Problem A or B without its level ``alpha``: the program with every decision and term that does not depend
+    on ``alpha`` (``V``, the multipliers, ``V - V(x+) - ||x||^2`` and ``-sigma_q(x+)`` less their ``g``/``h``/pair
+    terms, problem B's containment), built once; :meth:`at_level` adds what does (the ``q``-multiplier terms,
+    the level ``alpha`` of ``q(x+)``, the remainders) to a copy, so that a line search builds each problem once
+    (issue "line searches that do not rebuild").
+
+    The identities at a level are the same polynomials with the same trees' terms as when built in one go
+    (only grouped differently under sum nodes), so the checks and the theorem templates read them alike.
+    """
+
+    program: SOSProgram
+    v: AffinePoly
+    sigma_q: Multiplier
+    m_v: AffinePoly
+    m_q: AffinePoly
+    m_box: list[Multiplier]
+    pair_blocks: dict[tuple[int, int], list[int]]
+    plan: DegreePlan
+    decrease: AffinePoly
+    """``V - V(x+) - ||x||^2 - sum sigma_i g_i - sum p_j h_j - pair terms`` (no ``m_V q``)."""
+    invariance: AffinePoly
+    """``-sigma_q(x+) - sum mu_i g_i - sum r_j h_j - pair terms`` (no ``alpha``, no ``m_Q q``)."""
+    valid_box: tuple[np.ndarray, np.ndarray] | None
+    names: tuple[str, ...]
+    after: list[tuple[str, AffinePoly]] = field(default_factory=list)
+    """Level-free identities (problem B's ``containment``) whose remainders follow the level's identities."""
+    bases: dict[str, tuple[np.ndarray, np.ndarray]] = field(default_factory=dict)
+    """Remainder bases by identity, with the support each was pruned for (:func:`_remainder`)."""
+
+    def at_level(self, alpha: float, reductions: Reductions) -> SequentialSDP:
+        """The problem at level ``alpha``: a copy of :attr:`program` with the decrease, invariance and
+        box-containment identities of ``q = alpha - sigma_q`` and their remainders."""
+        prog = self.program.copy()
+        q = alpha - self.sigma_q
+        _remainder(prog, self.decrease - _times_q(self.m_v, q), "decrease", reductions, self.bases)
+        _remainder(prog, self.invariance + alpha - _times_q(self.m_q, q), "invariance", reductions, self.bases)
+        if self.valid_box is not None:
+            lo, hi = self.valid_box
+            zv = Polynomial.variables(prog.nvars)
+            for k, c_k in enumerate(self.m_box):
+                face = (zv[k] - float(lo[k])) * (float(hi[k]) - zv[k])
+                _remainder(prog, -_times_q(c_k, q) + face, f"in_box_{self.names[k]}", reductions, self.bases)
+        for name, identity in self.after:
+            _remainder(prog, identity, name, reductions, self.bases)
+        return SequentialSDP(prog, self.v, self.sigma_q, self.m_v, self.m_q, self.m_box, self.pair_blocks, self.plan)
+
+
+def level_free(prog: SOSProgram, sets: LoopSets, v: AffinePoly, sigma_q: Multiplier, m_v: AffinePoly,
+               m_q: AffinePoly, m_box: list[Multiplier], plan: DegreePlan, shape: SDPShape,
+               pairs: frozenset[tuple[int, int]] | None = None) -> LevelFree:
+    """The level-free part of the decrease, invariance and box-containment identities with the given
+    ``q``-multipliers (see :class:`LevelFree`).
 
     Adds the ``g``/``h`` (and pair) multipliers, sized to the degree of the identity they enter (that of
     ``V - V(x+)`` and ``m_V q``, resp. ``q(x+)`` and ``m_Q q``; the caps of the ``h`` and pair multipliers
-    rise by ``plan``'s excess degrees), and the remainder blocks. ``sigma_q`` and the multipliers are fixed
-    polynomials or decision polynomials, never both decisions in one product. Returns the Gram block ids of
-    the pair multipliers of each product ``g_i g_j``.
+    rise by ``plan``'s excess degrees). ``sigma_q`` and the multipliers are fixed polynomials or decision
+    polynomials, never both decisions in one product. ``pairs`` keeps only those products ``g_i g_j`` of the
+    ``g_pairs`` family (``None``: all).
     """
     nz, n = sets.nz, sets.n
     zv = Polynomial.variables(nz)
     state = range(n)
     mult = state if shape.reductions.state_multipliers else range(nz)  # variables of the g/h multipliers
     subs = list(sets.xplus) + zv[n:]
-    q = alpha - sigma_q
-    # q(x+) through the construction tree, so that the check bounds the rounding of the composition too
+    # sigma_q(x+) through the construction tree, so that the check bounds the rounding of the composition too
     sq_tree = sigma_q if isinstance(sigma_q, AffinePoly) else AffinePoly.from_poly(sigma_q, prog.ndec)
-    q_next = alpha - sq_tree.compose(subs)
+    sq_next = sq_tree.compose(subs)
     xsq = sum((zv[i] * zv[i] for i in state), Polynomial.zero(nz))
     lhs = v - v.compose(subs) - xsq
-    dq = _times_q(m_v, q)
-    target = identity_degree(lhs, dq)
-    terms: list[AffinePoly | None] = [dq]
+    deg_q = _degree(sigma_q)  # q = alpha - sigma_q has the degree of sigma_q at every level
+    target = even(max(_degree(lhs), _product_degree(m_v, deg_q)))
+    terms: list[AffinePoly | None] = []
     singles = [(i,) for i in range(len(sets.g))]
     constant = constant_cuts(sets, shape)
     if "sos_times_g" in shape.families:
@@ -292,9 +362,8 @@ def add_identities(prog: SOSProgram, sets: LoopSets, v: AffinePoly, sigma_q: Mul
         return out
 
     terms += pair_terms(min(target, shape.pair_degree + plan.decrease_excess()), "sigma", True)
-    _remainder(prog, lhs - accumulate(terms, prog), "decrease", shape.reductions)
-    bar_lhs = q_next - _times_q(m_q, q)
-    tb = identity_degree(bar_lhs)
+    decrease = lhs - accumulate(terms, prog)
+    tb = even(max(_degree(sq_next), _product_degree(m_q, deg_q)))
     eq_inv = shape.eq_degree + plan.invariance_excess()
     bterms: list[AffinePoly | None] = list(sos_times_all(prog, sets.g, _targets(sets, tb, constant),
                                                          [f"mu_g{i}" for i in range(len(sets.g))], mult,
@@ -302,13 +371,9 @@ def add_identities(prog: SOSProgram, sets: LoopSets, v: AffinePoly, sigma_q: Mul
     bterms += free_times_all(prog, sets.h, [min(tb, hk.degree + eq_inv) for hk in sets.h],
                              [f"r_h{k}" for k in range(len(sets.h))], mult)
     bterms += pair_terms(min(tb, shape.pair_degree + plan.invariance_excess()), "mu", False)
-    _remainder(prog, bar_lhs - accumulate(bterms, prog), "invariance", shape.reductions)
-    if sets.valid_box is not None:
-        lo, hi = sets.valid_box
-        for k, c_k in zip(state, m_box):
-            face = (zv[k] - float(lo[k])) * (float(hi[k]) - zv[k])
-            _remainder(prog, -_times_q(c_k, q) + face, f"in_box_{sets.names[k]}", shape.reductions)
-    return pair_blocks
+    invariance = -sq_next - accumulate(bterms, prog)
+    return LevelFree(prog, v, sigma_q, m_v, m_q, m_box, pair_blocks, plan, decrease, invariance, sets.valid_box,
+                     tuple(sets.names))
 
 
 def _program_and_v(sets: LoopSets, shape: SDPShape) -> tuple[SOSProgram, AffinePoly]:
@@ -342,70 +407,62 @@ def _decision_multipliers(prog: SOSProgram, sets: LoopSets, plan: DegreePlan, sh
     return m_v, m_q, m_box
 
 
-def build_problem_a(sets: LoopSets, alpha: float, sigma_q: Polynomial, shape: SDPShape = SDPShape(),
-                    pairs: frozenset[tuple[int, int]] | None = None) -> SequentialSDP:
-    """Problem A (``eq:SDPFormulationInvariantLocalAsymptoticStabilityProbA``) at level ``alpha``: ``sigma_q``
+def problem_a_free(sets: LoopSets, sigma_q: Polynomial, shape: SDPShape = SDPShape(),
+                   pairs: frozenset[tuple[int, int]] | None = None) -> LevelFree:
+    """Problem A (``eq:SDPFormulationInvariantLocalAsymptoticStabilityProbA``) without its level: ``sigma_q``
     fixed, ``V`` and the multipliers ``m_V``, ``m_Q`` (and ``c_k``) free. ``pairs`` keeps only those products
     ``g_i g_j`` of the ``g_pairs`` family (``None``: all)."""
     prog, v = _program_and_v(sets, shape)
     plan = DegreePlan.of(sets, shape, identity_degree(sigma_q))
     m_v, m_q, m_box = _decision_multipliers(prog, sets, plan, shape)
-    pair_blocks = add_identities(prog, sets, v, sigma_q, alpha, m_v, m_q, m_box, plan, shape, pairs)
-    return SequentialSDP(prog, v, sigma_q, m_v, m_q, m_box, pair_blocks, plan)
+    return level_free(prog, sets, v, sigma_q, m_v, m_q, m_box, plan, shape, pairs)
+
+
+def problem_b_free(sets: LoopSets, fixed: FixedMultipliers, previous: Previous, shape: SDPShape = SDPShape(),
+                   pairs: frozenset[tuple[int, int]] | None = None) -> LevelFree:
+    """Problem B (``eq:SDPFormulationInvariantLocalAsymptoticStabilityProbB``) without its level: A's
+    multipliers ``fixed``, ``V`` and ``sigma_q`` (SOS without constant, basis ``shape.sigma_q_kind``) free, and
+    ``previous``'s region inside the new one (``eq:InvariantLocalAsymptoticStabilityQbSupersetConstraint``,
+    which does not depend on the level)."""
+    prog, v = _program_and_v(sets, shape)
+    sq, _ = prog.sos_poly(sigma_q_basis(sets.nz, sets.n, shape.sigma_q_kind), "sigma_q")
+    plan = DegreePlan.of(sets, shape, identity_degree(sq))
+    free = level_free(prog, sets, v, sq, fixed.m_v, fixed.m_q, list(fixed.box), plan, shape, pairs)
+    sq_a, alpha_a = previous.sigma_q, previous.alpha
+    # the multiplier of alpha^A - sigma_q^A must vanish at 0 (the identity is 0 there): x^T C x
+    c_b = sos_times(prog, alpha_a - sq_a, sq_a.degree + 2, range(sets.n), name="c_B")
+    free.after.append(("containment", sq_a - sq - accumulate([c_b], prog)))
+    return free
+
+
+def add_grow(sdp: SequentialSDP, sets: LoopSets, grow: GrowObjective) -> None:
+    """Problem B's growth objective ``min int_box sigma_q`` (``grow.bound`` None) or bound ``<= grow.bound``."""
+    sq = sdp.sigma_q
+    if not isinstance(sq, AffinePoly):
+        raise TypeError(f"the growth objective needs problem B's decision sigma_q, got {type(sq).__name__}")
+    lo, hi = grow.box
+    integral = sq.functional(sq.exps, box_moments(sq.exps, lo, hi, sets.n))
+    if grow.bound is None:
+        sdp.program.minimize(integral)
+    else:
+        sdp.program.add_nonneg(grow.bound - integral, "grow")
+
+
+def build_problem_a(sets: LoopSets, alpha: float, sigma_q: Polynomial, shape: SDPShape = SDPShape(),
+                    pairs: frozenset[tuple[int, int]] | None = None) -> SequentialSDP:
+    """Problem A at level ``alpha`` (:func:`problem_a_free`, then :meth:`LevelFree.at_level`)."""
+    return problem_a_free(sets, sigma_q, shape, pairs).at_level(alpha, shape.reductions)
 
 
 def build_problem_b(sets: LoopSets, alpha: float, fixed: FixedMultipliers, previous: Previous,
                     shape: SDPShape = SDPShape(), pairs: frozenset[tuple[int, int]] | None = None,
                     grow: GrowObjective | None = None) -> SequentialSDP:
-    """Problem B (``eq:SDPFormulationInvariantLocalAsymptoticStabilityProbB``) at level ``alpha``: A's
-    multipliers ``fixed``, ``V`` and ``sigma_q`` (SOS without constant, basis ``shape.sigma_q_kind``) free, and
-    ``previous``'s region inside the new one; ``grow`` adds the growth objective or bound."""
-    prog, v = _program_and_v(sets, shape)
-    sq, _ = prog.sos_poly(sigma_q_basis(sets.nz, sets.n, shape.sigma_q_kind), "sigma_q")
-    plan = DegreePlan.of(sets, shape, identity_degree(sq))
-    m_box: list[Multiplier] = list(fixed.box)
-    pair_blocks = add_identities(prog, sets, v, sq, alpha, fixed.m_v, fixed.m_q, m_box, plan, shape, pairs)
-    sq_a, alpha_a = previous.sigma_q, previous.alpha
-    # the multiplier of alpha^A - sigma_q^A must vanish at 0 (the identity is 0 there): x^T C x
-    c_b = sos_times(prog, alpha_a - sq_a, sq_a.degree + 2, range(sets.n), name="c_B")
-    contain = sq_a - sq - accumulate([c_b], prog)
-    _remainder(prog, contain, "containment", shape.reductions)
+    """Problem B at level ``alpha`` (:func:`problem_b_free`, then :meth:`LevelFree.at_level`); ``grow`` adds the
+    growth objective or bound (:func:`add_grow`)."""
+    sdp = problem_b_free(sets, fixed, previous, shape, pairs).at_level(alpha, shape.reductions)
     if grow is not None:
-        lo, hi = grow.box
-        integral = sq.functional(sq.exps, box_moments(sq.exps, lo, hi, sets.n))
-        if grow.bound is None:
-            prog.minimize(integral)
-        else:
-            prog.add_nonneg(grow.bound - integral, "grow")
-    return SequentialSDP(prog, v, sq, fixed.m_v, fixed.m_q, m_box, pair_blocks, plan)
-
-
-@dataclass(frozen=True)
-class ProblemA:
-    """What problem A needs besides its level: the fixed ``sigma_q`` and the pair products kept."""
-
-    sigma_q: Polynomial
-    pairs: frozenset[tuple[int, int]] | None = None
-    kind: ClassVar[str] = "A"
-
-    def build(self, sets: LoopSets, alpha: float, shape: SDPShape) -> SequentialSDP:
-        """:func:`build_problem_a` at level ``alpha``."""
-        return build_problem_a(sets, alpha, self.sigma_q, shape, self.pairs)
-
-
-@dataclass(frozen=True)
-class ProblemB:
-    """What problem B needs besides its level: A's fixed multipliers, A's region, pairs kept, growth objective."""
-
-    fixed: FixedMultipliers
-    previous: Previous
-    pairs: frozenset[tuple[int, int]] | None = None
-    grow: GrowObjective | None = None
-    kind: ClassVar[str] = "B"
-
-    def build(self, sets: LoopSets, alpha: float, shape: SDPShape) -> SequentialSDP:
-        """:func:`build_problem_b` at level ``alpha``."""
-        return build_problem_b(sets, alpha, self.fixed, self.previous, shape, self.pairs, self.grow)
+        add_grow(sdp, sets, grow)
+    return sdp
 
 
 def box_moments(exps: np.ndarray, lo: np.ndarray, hi: np.ndarray, n: int) -> np.ndarray:

@@ -43,6 +43,29 @@ def _exact_zero_constant(p: Polynomial, what: str, must_vanish: bool) -> Polynom
     return p
 
 
+def _vanishing(c: float, what: str) -> None:
+    """A value that must be 0 at the equilibrium: rounding-level (``SNAP_TOL``) is snapped by the caller, more
+    is an ``EquilibriumError``."""
+    if abs(c) > SNAP_TOL:
+        from nnsos.errors import EquilibriumError
+
+        raise EquilibriumError(f"{what} is {c:.3g} at the equilibrium instead of 0")
+
+
+def _combination(x_coef: np.ndarray, const: float, weights: np.ndarray, neurons: np.ndarray, w_lin: np.ndarray,
+                 w_c: np.ndarray) -> tuple[np.ndarray, float]:
+    """``x_coef @ x + const + sum_j weights[j] w_{neurons[j]}`` as a coefficient row over ``dz`` and a constant,
+    the neuron outputs ``w = w_lin dz + w_c`` added one by one in order (the rounding of term-by-term
+    polynomial sums)."""
+    coef = np.zeros(w_lin.shape[1])
+    coef[: x_coef.shape[0]] = x_coef
+    for wt, j in zip(np.asarray(weights, dtype=float), neurons):
+        if wt:
+            coef = coef + w_lin[j] * wt
+            const = const + w_c[j] * wt
+    return coef, const
+
+
 @dataclass
 class LoopSets:
     """Polynomial data of a loop in shifted lifted coordinates ``dz = [x, dlambda]`` (see module docstring)."""
@@ -160,10 +183,10 @@ def build_loop_sets(loop: NeuralLoop, redundant: bool = True, normalize: bool = 
     nz = n + n_lam
     zv = Polynomial.variables(nz)
     lambda0 = np.concatenate([w0[kept]] + aux0) if n_lam else np.zeros(0)
-    # kept neuron outputs and auxiliaries in terms of dz
-    w_poly: dict[int, Polynomial] = {}  # neuron index -> output polynomial (kept first, eliminated below)
+    # kept neuron outputs and auxiliaries in terms of dz; every neuron output is affine in dz: w = W dz + w_c
+    w_lin, w_c = np.zeros((n_w, nz)), np.zeros(n_w)
     for k, i in enumerate(kept.tolist()):
-        w_poly[i] = zv[n + k] + float(w0[i])
+        w_lin[i, n + k], w_c[i] = 1.0, float(w0[i])
     aux_polys, aux_slices, pos = [], [], int(n + kept.size)
     for k, size in enumerate(aux_sizes):
         aux_polys.append([zv[pos + j] + float(aux0[k][j]) for j in range(size)])
@@ -176,23 +199,18 @@ def build_loop_sets(loop: NeuralLoop, redundant: bool = True, normalize: bool = 
         rhs_k = m @ loop.D[np.ix_(elim, kept)]
         rhs_b = m @ loop.b[elim]
         for r, i in enumerate(elim.tolist()):
-            p = Polynomial.constant(nz, float(rhs_b[r]))
-            for j in range(n):
-                p = p + zv[j] * float(rhs_x[r, j])
-            for k, jk in enumerate(kept.tolist()):
-                p = p + w_poly[jk] * float(rhs_k[r, k])
-            w_poly[i] = _exact_zero_constant(p - float(w0[i]), f"identity neuron {loop.neuron_names[i]}", True) + float(w0[i])
+            coef, const = _combination(rhs_x[r], float(rhs_b[r]), rhs_k[r], kept, w_lin, w_c)
+            _vanishing(const - float(w0[i]), f"identity neuron {loop.neuron_names[i]}")
+            w_lin[i], w_c[i] = coef, float(w0[i])
+    w_poly = {i: Polynomial.linear(w_lin[i], w_c[i]) for i in range(n_w)}
     x_polys = zv[:n]
     pre = []
     for i in range(n_w):
-        p = Polynomial.constant(nz, float(loop.b[i]))
-        for j in range(n):
-            p = p + x_polys[j] * float(loop.C[i, j])
-        for j in range(n_w):
-            if loop.D[i, j]:
-                p = p + w_poly[j] * float(loop.D[i, j])
+        feeds = np.flatnonzero(loop.D[i])
+        coef, const = _combination(loop.C[i], float(loop.b[i]), loop.D[i, feeds], feeds, w_lin, w_c)
         v0i = 0.0 if abs(v0[i]) <= SNAP_TOL else float(v0[i])
-        pre.append(_exact_zero_constant(p - v0i, f"pre-activation of {loop.neuron_names[i]}", True) + v0i)
+        _vanishing(const - v0i, f"pre-activation of {loop.neuron_names[i]}")
+        pre.append(Polynomial.linear(coef, v0i))
     g, g_tags, h, h_tags = [], [], [], []
     bounds = None if bounds_box is None else interval_bounds(loop, *bounds_box)
     for k, i in enumerate(kept.tolist()):

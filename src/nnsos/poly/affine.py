@@ -226,11 +226,15 @@ def _combine(exps: np.ndarray, a: sp.csr_matrix, b: np.ndarray) -> tuple[np.ndar
     if m == 0:
         return exps, a, b
     uniq, inverse = unique_rows(exps)
-    sel = sp.csr_matrix((np.ones(m), (inverse, np.arange(m))), shape=(uniq.shape[0], m))
-    a2 = (sel @ a).tocsr()
+    k = uniq.shape[0]
+    a = a if isinstance(a, sp.csr_matrix) else sp.csr_matrix(a)
+    rows = np.repeat(inverse, np.diff(a.indptr))  # each entry moves to its monomial's row; duplicates are summed
+    a2 = sp.csr_matrix((a.data, (rows, a.indices)), shape=(k, a.shape[1]))
     a2.eliminate_zeros()
-    b2 = sel @ b
+    b2 = np.bincount(inverse, weights=b, minlength=k)
     keep = (np.diff(a2.indptr) > 0) | (b2 != 0)
+    if keep.all():
+        return uniq, a2, b2
     return uniq[keep], a2[keep], b2[keep]
 
 

@@ -83,6 +83,16 @@ def gram_support(basis: np.ndarray) -> np.ndarray:
     return products(basis, basis)
 
 
+def row_positions(haystack: np.ndarray, needles: np.ndarray) -> np.ndarray:
+    """For each row of ``needles``, its index in ``haystack`` (whose rows are distinct), ``-1`` where absent."""
+    if needles.shape[0] == 0 or haystack.shape[0] == 0:
+        return np.full(needles.shape[0], -1, dtype=np.int64)
+    inverse = unique_rows(np.vstack([haystack, np.asarray(needles, dtype=np.int64)]))[1]
+    where = np.full(int(inverse.max()) + 1, -1, dtype=np.int64)
+    where[inverse[: haystack.shape[0]]] = np.arange(haystack.shape[0])
+    return where[inverse[haystack.shape[0]:]]
+
+
 def contains_rows(haystack: np.ndarray, needles: np.ndarray) -> np.ndarray:
     """Boolean mask: which rows of ``needles`` occur in ``haystack``."""
     if needles.shape[0] == 0:

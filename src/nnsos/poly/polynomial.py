@@ -15,6 +15,7 @@ the names.
 """
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import Iterable, Sequence
 
 import numpy as np
@@ -62,6 +63,29 @@ def grlex_order(exps: np.ndarray) -> np.ndarray:
     return _lexsort(*_sort_keys(np.asarray(exps, dtype=np.int64)))
 
 
+def _grlex_key(exps: np.ndarray) -> np.ndarray | None:
+    """One ``int64`` per row whose order is the grlex order of the rows: the degree above the exponents' bit
+    fields (variable 0 most significant), or ``None`` when that does not fit in 62 bits (or an exponent is
+    negative)."""
+    n = exps.shape[1]
+    if n == 0 or exps.size == 0:
+        return None
+    top, low = int(exps.max()), int(exps.min())
+    bits = max(1, top.bit_length())
+    if low < 0 or bits * n > 56:
+        return None
+    degree = exps.sum(axis=1)
+    if bits * n + max(1, int(degree.max()).bit_length()) > 62:
+        return None
+    return exps @ _field_weights(bits, n) + (degree << (bits * n))
+
+
+@lru_cache(maxsize=256)
+def _field_weights(bits: int, n: int) -> np.ndarray:
+    """``2^(bits (n - 1 - j))`` for ``j < n``: the weights of ``n`` fields of ``bits`` bits, variable 0 highest."""
+    return np.left_shift(np.int64(1), (bits * (n - 1 - np.arange(n))).astype(np.int64))
+
+
 def unique_rows(exps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Distinct rows in grlex order and the inverse map (``exps == uniq[inverse]``); faster than
     ``np.unique(axis=0)``, which compares rows as opaque byte strings."""
@@ -69,11 +93,18 @@ def unique_rows(exps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     m = exps.shape[0]
     if m == 0:
         return exps, np.zeros(0, dtype=np.int64)
-    words, degree = _sort_keys(exps)
-    order = _lexsort(words, degree)
-    sw = words[order]
-    first = np.ones(m, dtype=bool)
-    first[1:] = np.any(sw[1:] != sw[:-1], axis=1)
+    key = _grlex_key(exps)
+    first = np.empty(m, dtype=bool)
+    first[0] = True
+    if key is not None:  # few variables and small exponents: one key per row, one sort
+        order = np.argsort(key, kind="stable")
+        sk = key[order]
+        np.not_equal(sk[1:], sk[:-1], out=first[1:])
+    else:
+        words, degree = _sort_keys(exps)
+        order = _lexsort(words, degree)
+        sw = words[order]
+        first[1:] = np.any(sw[1:] != sw[:-1], axis=1)
     inverse = np.empty(m, dtype=np.int64)
     inverse[order] = np.cumsum(first) - 1
     return exps[order[first]], inverse

@@ -35,7 +35,8 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from nnsos.poly.affine import Expr, FixedGramLeaf, GramTimesExpr
-from nnsos.poly.basis import contains_rows, gram_support
+from nnsos.poly.basis import contains_rows, gram_support, row_positions
+from nnsos.poly.channels import evaluate_modes
 from nnsos.poly.polynomial import Polynomial, unique_rows
 from nnsos.solvers.standard_form import svec_indices
 from nnsos.sos.program import SOSProgram, live_rows
@@ -158,16 +159,17 @@ def _residual_matrix(basis: np.ndarray, exps: np.ndarray, mags: np.ndarray) -> n
     pair_exps, ii, jj = pair_exps[upper], ii[upper], jj[upper]
     order = np.argsort(ii != jj, kind="stable")  # prefer diagonal placements
     pair_exps, ii, jj = pair_exps[order], ii[order], jj[order]
-    lookup: dict[bytes, tuple[int, int]] = {}
-    for e, i, j in zip(pair_exps, ii, jj):
-        lookup.setdefault(e.tobytes(), (int(i), int(j)))
-    for e, m in zip(exps, mags):
-        i, j = lookup[np.ascontiguousarray(e).tobytes()]
-        if i == j:
-            r[i, i] += m
-        else:
-            r[i, j] += m / 2
-            r[j, i] += m / 2
+    ids = unique_rows(np.vstack([pair_exps, np.asarray(exps, dtype=np.int64).reshape(-1, n)]))[1]
+    known, first = np.unique(ids[: pair_exps.shape[0]], return_index=True)  # each monomial's first placement
+    at = np.minimum(np.searchsorted(known, ids[pair_exps.shape[0]:]), known.size - 1)
+    if np.any(known[at] != ids[pair_exps.shape[0]:]):
+        raise ValueError("residual monomial outside the Gram support of the basis")
+    i, j = ii[first[at]], jj[first[at]]
+    mags = np.asarray(mags, dtype=float)
+    diag = i == j
+    np.add.at(r, (i[diag], i[diag]), mags[diag])
+    np.add.at(r, (i[~diag], j[~diag]), mags[~diag] / 2)
+    np.add.at(r, (j[~diag], i[~diag]), mags[~diag] / 2)
     return r
 
 
@@ -179,9 +181,7 @@ def check_certificate(program: SOSProgram, x: np.ndarray | None) -> CertificateR
     provider = grams.__getitem__
     checks: list[IdentityCheck] = []
     for con in program.constraints:
-        value = con.expr.expr.evaluate(xl, provider)
-        absval = con.expr.expr.evaluate(xl, provider, mode="abs")
-        count = con.expr.expr.evaluate(xl, provider, mode="count")
+        value, absval, count = evaluate_modes(con.expr.expr, xl, provider).columns()
         if con.block is not None:  # kind "sos"
             blk = con.block
             q = grams[blk.id]
@@ -263,13 +263,7 @@ def _check_sos(name: str, basis: np.ndarray, q: np.ndarray, resid: Polynomial, t
 def _coefs_on(poly: Polynomial, exps: np.ndarray) -> np.ndarray:
     """Coefficients of ``poly`` on the rows ``exps`` (0 where absent), vectorised."""
     out = np.zeros(exps.shape[0])
-    if poly.nterms == 0 or exps.shape[0] == 0:
-        return out
-    both = np.vstack([poly.exps, exps])
-    inv = unique_rows(both)[1]
-    pos = {int(k): i for i, k in enumerate(inv[: poly.nterms])}
-    for j, k in enumerate(inv[poly.nterms:]):
-        i = pos.get(int(k))
-        if i is not None:
-            out[j] = poly.coefs[i]
+    idx = row_positions(poly.exps, exps)
+    hit = idx >= 0
+    out[hit] = poly.coefs[idx[hit]]
     return out

@@ -14,7 +14,8 @@ blocks. A Gram block is stored as ``svec(Q)``, the convention of the conic stand
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from copy import deepcopy
+from dataclasses import dataclass, field, replace
 from typing import Sequence
 
 import numpy as np
@@ -261,6 +262,13 @@ class SOSProgram:
     def maximize(self, expr: AffinePoly) -> None:
         """Set a scalar objective to maximise."""
         self.objective, self.sense = expr, "max"
+
+    def copy(self) -> "SOSProgram":
+        """A copy to which decision variables and constraints can be added without changing this program (the
+        recorded variables, blocks and constraints are shared: none is changed once added)."""
+        return replace(self, names=list(self.names), variables=list(self.variables), blocks=list(self.blocks),
+                       constraints=list(self.constraints), gram_polys=dict(self.gram_polys),
+                       size_guard=deepcopy(self.size_guard))
 
     # ------------------------------------------------------------------ reduction
     def equality_rows(self) -> tuple[sp.csr_matrix, np.ndarray, list[tuple[str, int]]]:

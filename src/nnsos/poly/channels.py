@@ -1,0 +1,178 @@
+"""Several polynomials on one support, for evaluating a construction tree in all modes in one walk.
+
+The certificate check evaluates each identity's tree (:class:`~nnsos.poly.affine.Expr`) three times: its value,
+the magnitudes of all contributions per monomial (``"abs"``) and the number of products summed per monomial
+(``"count"``). The three walks do the same monomial arithmetic on different numbers, so :func:`evaluate_modes`
+does it once: a :class:`Channels` holds an exponent matrix and one coefficient column per mode, and every sum,
+product and substitution merges the exponents once for all columns. Column ``j`` is exactly what
+``expr.evaluate(x, gram, MODES[j])`` computes, the same products summed per monomial (tested in
+``tests/test_channels.py``); only the order of the floating-point additions may differ, which the rounding
+bound the modes serve already allows for.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import numpy as np
+
+from nnsos.poly.affine import (ComposeExpr, ConstExpr, Expr, FixedGramLeaf, FunctionalExpr, GramLeaf, GramProvider,
+                               GramTimesExpr, LinearLeaf, MulExpr, ProductExpr, ScaleExpr, SumExpr)
+from nnsos.poly.basis import row_positions
+from nnsos.poly.batch import CHUNK_ENTRIES
+from nnsos.poly.polynomial import Polynomial, unique_rows
+
+MODES = ("value", "abs", "count")
+"""The columns of a :class:`Channels` from :func:`evaluate_modes`, in order."""
+
+
+def _modes(values: np.ndarray) -> np.ndarray:
+    """``values`` as the columns of :data:`MODES`: themselves, magnitudes, 1 per non-zero."""
+    values = np.asarray(values, dtype=float)
+    return np.stack([values, np.abs(values), (values != 0).astype(float)], axis=-1)
+
+
+class Channels:
+    """Polynomials ``P_0 .. P_{k-1}`` in ``nvars`` variables on one exponent matrix: ``exps`` ``(m, n)`` with
+    distinct grlex-sorted rows, ``coefs`` ``(m, k)``, no row zero in every column."""
+
+    __slots__ = ("exps", "coefs")
+
+    def __init__(self, exps: np.ndarray, coefs: np.ndarray) -> None:
+        self.exps, self.coefs = exps, coefs
+
+    @classmethod
+    def from_terms(cls, exps: np.ndarray, coefs: np.ndarray) -> "Channels":
+        """Sum the terms of equal exponent rows in every column, drop rows zero in all, sort grlex."""
+        exps = np.asarray(exps, dtype=np.int64)
+        if exps.shape[0] == 0:
+            return cls(exps, coefs.reshape(0, coefs.shape[1]))
+        uniq, inverse = unique_rows(exps)
+        summed = np.stack([np.bincount(inverse, weights=coefs[:, j], minlength=uniq.shape[0])
+                           for j in range(coefs.shape[1])], axis=1)
+        keep = np.any(summed != 0.0, axis=1)
+        return cls(uniq[keep], summed[keep])
+
+    @classmethod
+    def of(cls, poly: Polynomial) -> "Channels":
+        """A fixed polynomial in every mode of :data:`MODES`."""
+        return cls(poly.exps, _modes(poly.coefs))
+
+    @classmethod
+    def stack(cls, polys: Sequence[Polynomial]) -> "Channels":
+        """Column ``j`` is ``polys[j]``."""
+        k = len(polys)
+        coefs = np.zeros((sum(p.nterms for p in polys), k))
+        row = 0
+        for j, p in enumerate(polys):
+            coefs[row: row + p.nterms, j] = p.coefs
+            row += p.nterms
+        return cls.from_terms(np.vstack([p.exps for p in polys]), coefs)
+
+    @staticmethod
+    def sum_all(parts: Sequence["Channels"]) -> "Channels":
+        """The sum of ``parts`` in one merge."""
+        return Channels.from_terms(np.vstack([p.exps for p in parts]), np.vstack([p.coefs for p in parts]))
+
+    def scale(self, factors: np.ndarray) -> "Channels":
+        """Column ``j`` times ``factors[j]``."""
+        coefs = self.coefs * factors[None, :]
+        keep = np.any(coefs != 0.0, axis=1)
+        return Channels(self.exps[keep], coefs[keep])
+
+    def __mul__(self, other: "Channels") -> "Channels":
+        n = self.exps.shape[1]
+        exps = (self.exps[:, None, :] + other.exps[None, :, :]).reshape(-1, n)
+        coefs = (self.coefs[:, None, :] * other.coefs[None, :, :]).reshape(-1, self.coefs.shape[1])
+        return Channels.from_terms(exps, coefs)
+
+    def compose(self, subs: Sequence["Channels"], nvars: int) -> "Channels":
+        """Substitute ``z_i -> subs[i]`` (column by column; ``nvars`` variables after)."""
+        k = self.coefs.shape[1]
+        one = Channels(np.zeros((1, nvars), dtype=np.int64), np.ones((1, k)))
+        cache: dict[tuple[int, int], Channels] = {}
+
+        def power(j: int, e: int) -> Channels:
+            if (j, e) not in cache:
+                cache[(j, e)] = one if e == 0 else power(j, e - 1) * subs[j]
+            return cache[(j, e)]
+
+        pieces = []
+        for row, c in zip(self.exps, self.coefs):
+            img = one
+            for j in np.flatnonzero(row):
+                img = img * power(int(j), int(row[j]))
+            pieces.append(Channels(img.exps, img.coefs * c[None, :]))
+        if not pieces:
+            return Channels(np.zeros((0, nvars), dtype=np.int64), np.zeros((0, k)))
+        return Channels.sum_all(pieces)
+
+    def column(self, j: int) -> Polynomial:
+        """Polynomial ``P_j`` (zero coefficients dropped)."""
+        keep = self.coefs[:, j] != 0.0
+        return Polynomial(self.exps[keep], self.coefs[keep, j], check=False)
+
+    def columns(self) -> list[Polynomial]:
+        """Every polynomial, in column order."""
+        return [self.column(j) for j in range(self.coefs.shape[1])]
+
+    def on(self, exps: np.ndarray) -> np.ndarray:
+        """The coefficient rows at the monomials ``exps`` (zeros where absent), shape ``(len(exps), k)``."""
+        idx = row_positions(self.exps, exps)
+        out = np.zeros((idx.size, self.coefs.shape[1]))
+        out[idx >= 0] = self.coefs[idx[idx >= 0]]
+        return out
+
+
+def _pairs(basis: np.ndarray) -> np.ndarray:
+    s, n = basis.shape
+    return (basis[:, None, :] + basis[None, :, :]).reshape(s * s, n)
+
+
+def _gram_times(node: GramTimesExpr, gram: GramProvider) -> Channels:
+    """``sum_k (nu^T Q_k nu) P_k`` in every mode (:meth:`~nnsos.poly.batch.PolyBatch.gram_times`, one merge)."""
+    polys, basis = node.polys, np.asarray(node.basis, dtype=np.int64)
+    s, n = basis.shape
+    pair = _pairs(basis)
+    qflat = _modes(node.grams(gram).reshape(len(polys), s * s))  # (k, s*s, 3)
+    cflat = _modes(polys.coefs)  # (terms, 3)
+    owner = polys.owner
+    step = max(1, CHUNK_ENTRIES // max(1, s * s * n))
+    parts = []
+    for lo in range(0, polys.exps.shape[0], step):
+        e = polys.exps[lo: lo + step].astype(np.int64)
+        exps = (e[:, None, :] + pair[None, :, :]).reshape(-1, n)
+        coefs = (cflat[lo: lo + step, None, :] * qflat[owner[lo: lo + step]]).reshape(-1, len(MODES))
+        parts.append(Channels.from_terms(exps, coefs))
+    if not parts:
+        return Channels(np.zeros((0, n), dtype=np.int64), np.zeros((0, len(MODES))))
+    return Channels.sum_all(parts)
+
+
+def evaluate_modes(expr: Expr, x: np.ndarray, gram: GramProvider) -> Channels:
+    """``expr`` at decision values ``x`` in every mode of :data:`MODES` in one walk of the tree: column ``j`` is
+    ``expr.evaluate(x, gram, MODES[j])``."""
+    if isinstance(expr, ConstExpr):
+        return Channels.of(expr.poly)
+    if isinstance(expr, LinearLeaf):
+        return Channels.from_terms(expr.basis, _modes(expr.scale * x[expr.index]))
+    if isinstance(expr, (GramLeaf, FixedGramLeaf)):
+        q = gram(expr.block) if isinstance(expr, GramLeaf) else expr.q
+        return Channels.from_terms(_pairs(np.asarray(expr.basis, dtype=np.int64)), _modes(np.asarray(q).ravel()))
+    if isinstance(expr, GramTimesExpr):
+        return _gram_times(expr, gram)
+    if isinstance(expr, SumExpr):
+        return Channels.sum_all([evaluate_modes(t, x, gram) for t in expr.terms])
+    if isinstance(expr, ScaleExpr):
+        return evaluate_modes(expr.term, x, gram).scale(_modes(np.array(expr.factor)))
+    if isinstance(expr, MulExpr):
+        return evaluate_modes(expr.term, x, gram) * Channels.of(expr.poly)
+    if isinstance(expr, ProductExpr):
+        return evaluate_modes(expr.term, x, gram) * evaluate_modes(expr.factor, x, gram)
+    if isinstance(expr, ComposeExpr):
+        subs = [Channels.of(s) for s in expr.subs]
+        return evaluate_modes(expr.term, x, gram).compose(subs, expr.subs[0].nvars)
+    if isinstance(expr, FunctionalExpr):
+        inner = evaluate_modes(expr.term, x, gram)
+        total = (_modes(expr.weights) * inner.on(expr.exps)).sum(axis=0)
+        return Channels.from_terms(np.zeros((1, inner.exps.shape[1]), dtype=np.int64), total[None, :])
+    raise TypeError(f"evaluate_modes: unknown expression node {type(expr).__name__}")
