@@ -435,7 +435,7 @@ def test_unique_rows_matches_numpy_and_is_grlex() -> None:
         assert np.array_equal(grlex_order(uniq), np.arange(uniq.shape[0]))
 
 
-@pytest.mark.parametrize("nvars, top", [(1, 1), (7, 3), (62, 1), (100, 2), (5, 2 ** 20), (3, 2 ** 40)])
+@pytest.mark.parametrize("nvars, top", [(1, 1), (7, 3), (14, 4), (62, 1), (100, 2), (5, 2 ** 20), (3, 2 ** 40)])
 def test_grlex_order_and_unique_rows_match_a_tuple_sort(nvars, top):
     """The packed sort keys order rows exactly as (degree, row) tuples do, across word boundaries and row chunks."""
     from nnsos.poly.polynomial import SORT_CHUNK, grlex_order, unique_rows
@@ -449,3 +449,6 @@ def test_grlex_order_and_unique_rows_match_a_tuple_sort(nvars, top):
     uniq, inverse = unique_rows(exps)
     assert np.array_equal(uniq[inverse], exps)
     assert len(uniq) == len({tuple(r) for r in exps.tolist()})
+    # one packed key per row (few variables, small exponents) or several words: the same strict grlex order
+    ukeys = [(int(r.sum()), tuple(int(v) for v in r)) for r in uniq]
+    assert ukeys == sorted(set(ukeys))

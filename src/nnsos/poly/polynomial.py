@@ -70,9 +70,8 @@ def _grlex_key(exps: np.ndarray) -> np.ndarray | None:
     n = exps.shape[1]
     if n == 0 or exps.size == 0:
         return None
-    top, low = int(exps.max()), int(exps.min())
-    bits = max(1, top.bit_length())
-    if low < 0 or bits * n > 56:
+    bits = max(1, int(exps.max()).bit_length())
+    if bits * n > 56 or int(exps.min()) < 0:  # wide rows (the general path) cost one extra pass here
         return None
     degree = exps.sum(axis=1)
     if bits * n + max(1, int(degree.max()).bit_length()) > 62:
