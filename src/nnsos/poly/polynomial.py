@@ -81,8 +81,11 @@ def _grlex_key(exps: np.ndarray) -> np.ndarray | None:
 
 @lru_cache(maxsize=256)
 def _field_weights(bits: int, n: int) -> np.ndarray:
-    """``2^(bits (n - 1 - j))`` for ``j < n``: the weights of ``n`` fields of ``bits`` bits, variable 0 highest."""
-    return np.left_shift(np.int64(1), (bits * (n - 1 - np.arange(n))).astype(np.int64))
+    """``2^(bits (n - 1 - j))`` for ``j < n``: the weights of ``n`` fields of ``bits`` bits, variable 0 highest
+    (read-only: the array is shared by every call)."""
+    weights = np.left_shift(np.int64(1), (bits * (n - 1 - np.arange(n))).astype(np.int64))
+    weights.setflags(write=False)
+    return weights
 
 
 def unique_rows(exps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
