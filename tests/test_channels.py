@@ -82,5 +82,7 @@ def test_channels_multiply_column_by_column():
     x = Polynomial.variable(2, 0)
     y = Polynomial.variable(2, 1)
     a, b = x + 2.0 * y, x - y
-    prod = Channels.stack([a, a * 3.0]) * Channels.stack([b, b])
-    assert prod.column(0) == a * b and prod.column(1) == a * b * 3.0
+    value, mags, counts = (Channels.of(a) * Channels.of(b)).columns()
+    assert value == a * b  # x^2 + x y - 2 y^2
+    assert mags == a.abs_coefs() * b.abs_coefs()  # x^2 + 3 x y + 2 y^2: no cancellation in magnitudes
+    assert counts.coefficient([1, 1]) == 2.0 and counts.coefficient([2, 0]) == 1.0  # products summed per monomial

@@ -57,17 +57,6 @@ class Channels:
         """A fixed polynomial in every mode of :data:`MODES`."""
         return cls(poly.exps, _modes(poly.coefs))
 
-    @classmethod
-    def stack(cls, polys: Sequence[Polynomial]) -> "Channels":
-        """Column ``j`` is ``polys[j]``."""
-        k = len(polys)
-        coefs = np.zeros((sum(p.nterms for p in polys), k))
-        row = 0
-        for j, p in enumerate(polys):
-            coefs[row: row + p.nterms, j] = p.coefs
-            row += p.nterms
-        return cls.from_terms(np.vstack([p.exps for p in polys]), coefs)
-
     @staticmethod
     def sum_all(parts: Sequence["Channels"]) -> "Channels":
         """The sum of ``parts`` in one merge."""
