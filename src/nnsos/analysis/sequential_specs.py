@@ -1,10 +1,9 @@
 """Problems A and B of Algorithm 1 as specifications: what each needs besides its level ``alpha``.
 
 A line search asks one specification at many levels, in this process or in the workers of
-:class:`~nnsos.analysis.line_search.Evaluator`. :meth:`ProblemA.prepared` (resp. :meth:`ProblemB.prepared`)
-builds the level-free part of its program once (:class:`~nnsos.analysis.sequential_sdp.LevelFree`: ``V``, the
-multipliers and their terms, about four fifths of a build) and the specification carries it, pickled, to every
-worker; each level then builds only the terms of ``q = alpha - sigma_q`` and the remainders on a copy
+:class:`~nnsos.analysis.line_search.Evaluator`. :func:`prepared` builds the level-free part of its program once
+(:class:`~nnsos.analysis.sequential_sdp.LevelFree`: ``V``, the multipliers and their terms, about four fifths of a
+build) and the specification carries it, pickled, to every worker; each level then builds only the terms of ``q = alpha - sigma_q`` and the remainders on a copy
 (issue "line searches that do not rebuild"). :func:`dataclasses.replace` keeps the part, so a growth variant of
 problem B shares it.
 
@@ -29,17 +28,18 @@ Prepared = tuple[SDPShape, LevelFree]
 Spec = TypeVar("Spec", "ProblemA", "ProblemB")
 
 
+def _carried(spec: "ProblemA | ProblemB", shape: SDPShape) -> LevelFree | None:
+    """The level-free part ``spec`` carries for ``shape`` (``None``: none, or one of another shape)."""
+    return spec.free[1] if spec.free is not None and spec.free[0] == shape else None
+
+
 def _level_free(spec: "ProblemA | ProblemB", sets: LoopSets, shape: SDPShape) -> LevelFree:
-    if spec.free is not None and spec.free[0] == shape:
-        return spec.free[1]
-    return spec.level_free(sets, shape)
+    return _carried(spec, shape) or spec.level_free(sets, shape)
 
 
 def prepared(spec: Spec, sets: LoopSets, shape: SDPShape) -> Spec:
     """``spec`` carrying its level-free part for ``shape`` (built now unless it carries it already)."""
-    if spec.free is not None and spec.free[0] == shape:
-        return spec
-    return replace(spec, free=(shape, spec.level_free(sets, shape)))
+    return spec if _carried(spec, shape) is not None else replace(spec, free=(shape, spec.level_free(sets, shape)))
 
 
 @dataclass(frozen=True)

@@ -14,7 +14,7 @@ Work is done in chunks of at most :data:`CHUNK_ENTRIES` exponent entries, so tem
 """
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Iterator, Sequence
 
 import numpy as np
 import scipy.sparse as sp
@@ -148,25 +148,33 @@ class PolyBatch:
     def gram_times(self, basis: np.ndarray, q: np.ndarray) -> Polynomial:
         """``sum_k (nu^T Q_k nu) P_k`` for ``nu`` the monomials ``basis`` (``s x nvars``) and ``q`` of shape
         ``(k, s, s)``: every product ``Q_k[a, b] c_t`` once, summed per monomial in one merge."""
-        basis = np.asarray(basis, dtype=np.int64)
-        s = basis.shape[0]
-        if q.shape != (len(self), s, s):
-            raise PolynomialInvariantError(f"gram_times: expected Gram matrices of shape {(len(self), s, s)}, got {q.shape}")
-        pair = (basis[:, None, :] + basis[None, :, :]).reshape(s * s, self.nvars)
-        qflat = q.reshape(len(self), s * s)
-        owner = self.owner
-        step = max(1, CHUNK_ENTRIES // max(1, s * s * self.nvars))
         parts_e, parts_c = [], []
-        for lo in range(0, self.exps.shape[0], step):
-            e = self.exps[lo: lo + step].astype(np.int64)
-            exps = (e[:, None, :] + pair[None, :, :]).reshape(-1, self.nvars)
-            coefs = (self.coefs[lo: lo + step, None] * qflat[owner[lo: lo + step]]).ravel()
+        for exps, coefs in self.gram_terms(basis, q, self.coefs):
             ue, uc = combine_terms(exps, coefs)
             parts_e.append(ue)
             parts_c.append(uc)
         if not parts_e:
             return Polynomial.zero(self.nvars)
         return Polynomial.from_terms(np.vstack(parts_e), np.concatenate(parts_c), nvars=self.nvars)
+
+    def gram_terms(self, basis: np.ndarray, q: np.ndarray, coefs: np.ndarray) -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        """The terms of ``sum_k (nu^T Q_k nu) P_k`` in chunks of at most :data:`CHUNK_ENTRIES` exponent entries:
+        exponents and the products ``Q_k[a, b] c_t``, for ``q`` of shape ``(k, s, s, ...)`` and term coefficients
+        ``coefs`` of shape ``(terms, ...)`` (trailing axes, e.g. evaluation modes, are kept: ``(rows, ...)``)."""
+        basis = np.asarray(basis, dtype=np.int64)
+        s = basis.shape[0]
+        if q.shape != (len(self), s, s) + coefs.shape[1:]:
+            raise PolynomialInvariantError(f"gram_times: expected Gram matrices of shape "
+                                           f"{(len(self), s, s) + coefs.shape[1:]}, got {q.shape}")
+        pair = (basis[:, None, :] + basis[None, :, :]).reshape(s * s, self.nvars)
+        qflat = q.reshape((len(self), s * s) + q.shape[3:])
+        owner, rest = self.owner, coefs.shape[1:]
+        step = max(1, CHUNK_ENTRIES // max(1, s * s * self.nvars))
+        for lo in range(0, self.exps.shape[0], step):
+            e = self.exps[lo: lo + step].astype(np.int64)
+            c = coefs[lo: lo + step]
+            yield ((e[:, None, :] + pair[None, :, :]).reshape(-1, self.nvars),
+                   (c.reshape((c.shape[0], 1) + rest) * qflat[owner[lo: lo + step]]).reshape((-1,) + rest))
 
     def values(self, points: np.ndarray) -> np.ndarray:
         """``V[j, k] = P_k(points[j])`` of shape ``(N, k)``: each distinct monomial evaluated once, then one

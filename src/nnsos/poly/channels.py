@@ -18,8 +18,7 @@ import numpy as np
 from nnsos.poly.affine import (ComposeExpr, ConstExpr, Expr, FixedGramLeaf, FunctionalExpr, GramLeaf, GramProvider,
                                GramTimesExpr, LinearLeaf, MulExpr, ProductExpr, ScaleExpr, SumExpr)
 from nnsos.poly.basis import row_positions
-from nnsos.poly.batch import CHUNK_ENTRIES
-from nnsos.poly.polynomial import Polynomial, unique_rows
+from nnsos.poly.polynomial import Polynomial, monomial_images, unique_rows
 
 MODES = ("value", "abs", "count")
 """The columns of a :class:`Channels` from :func:`evaluate_modes`, in order."""
@@ -78,19 +77,8 @@ class Channels:
         """Substitute ``z_i -> subs[i]`` (column by column; ``nvars`` variables after)."""
         k = self.coefs.shape[1]
         one = Channels(np.zeros((1, nvars), dtype=np.int64), np.ones((1, k)))
-        cache: dict[tuple[int, int], Channels] = {}
-
-        def power(j: int, e: int) -> Channels:
-            if (j, e) not in cache:
-                cache[(j, e)] = one if e == 0 else power(j, e - 1) * subs[j]
-            return cache[(j, e)]
-
-        pieces = []
-        for row, c in zip(self.exps, self.coefs):
-            img = one
-            for j in np.flatnonzero(row):
-                img = img * power(int(j), int(row[j]))
-            pieces.append(Channels(img.exps, img.coefs * c[None, :]))
+        images = monomial_images(self.exps, subs, nvars, one)
+        pieces = [Channels(img.exps, img.coefs * c[None, :]) for img, c in zip(images, self.coefs)]
         if not pieces:
             return Channels(np.zeros((0, nvars), dtype=np.int64), np.zeros((0, k)))
         return Channels.sum_all(pieces)
@@ -118,22 +106,13 @@ def _pairs(basis: np.ndarray) -> np.ndarray:
 
 
 def _gram_times(node: GramTimesExpr, gram: GramProvider) -> Channels:
-    """``sum_k (nu^T Q_k nu) P_k`` in every mode (:meth:`~nnsos.poly.batch.PolyBatch.gram_times`, one merge)."""
-    polys, basis = node.polys, np.asarray(node.basis, dtype=np.int64)
-    s, n = basis.shape
-    pair = _pairs(basis)
-    qflat = _modes(node.grams(gram).reshape(len(polys), s * s))  # (k, s*s, 3)
-    cflat = _modes(polys.coefs)  # (terms, 3)
-    owner = polys.owner
-    step = max(1, CHUNK_ENTRIES // max(1, s * s * n))
-    parts = []
-    for lo in range(0, polys.exps.shape[0], step):
-        e = polys.exps[lo: lo + step].astype(np.int64)
-        exps = (e[:, None, :] + pair[None, :, :]).reshape(-1, n)
-        coefs = (cflat[lo: lo + step, None, :] * qflat[owner[lo: lo + step]]).reshape(-1, len(MODES))
-        parts.append(Channels.from_terms(exps, coefs))
+    """``sum_k (nu^T Q_k nu) P_k`` in every mode (the terms of :meth:`~nnsos.poly.batch.PolyBatch.gram_times`,
+    every mode's product at once)."""
+    polys = node.polys
+    parts = [Channels.from_terms(exps, coefs)
+             for exps, coefs in polys.gram_terms(node.basis, _modes(node.grams(gram)), _modes(polys.coefs))]
     if not parts:
-        return Channels(np.zeros((0, n), dtype=np.int64), np.zeros((0, len(MODES))))
+        return Channels(np.zeros((0, polys.nvars), dtype=np.int64), np.zeros((0, len(MODES))))
     return Channels.sum_all(parts)
 
 

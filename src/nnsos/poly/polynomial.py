@@ -16,7 +16,7 @@ the names.
 from __future__ import annotations
 
 from functools import lru_cache
-from typing import Iterable, Sequence
+from typing import Iterable, Protocol, Sequence, TypeVar, cast
 
 import numpy as np
 
@@ -453,18 +453,30 @@ def monomial_values(exps: np.ndarray, points: np.ndarray) -> np.ndarray:
     return out.T
 
 
-def monomial_images(exps: np.ndarray, subs: Sequence[Polynomial], nvars: int) -> list[Polynomial]:
-    """The polynomials ``prod_j subs[j] ** exps[i, j]`` for every row ``i`` (powers cached per variable)."""
-    cache: dict[tuple[int, int], Polynomial] = {}
+class Multiplicative(Protocol):
+    """What :func:`monomial_images` multiplies: polynomials, or several on one support
+    (:class:`~nnsos.poly.channels.Channels`)."""
 
-    def power(j: int, k: int) -> Polynomial:
+    def __mul__(self: M, other: M) -> M: ...
+
+
+M = TypeVar("M", bound=Multiplicative)
+
+
+def monomial_images(exps: np.ndarray, subs: Sequence[M], nvars: int, one: M | None = None) -> list[M]:
+    """The products ``prod_j subs[j] ** exps[i, j]`` for every row ``i`` (powers cached per variable); ``one`` is
+    the empty product (default: the constant polynomial 1 in ``nvars`` variables)."""
+    unit = cast(M, Polynomial.constant(nvars, 1.0)) if one is None else one
+    cache: dict[tuple[int, int], M] = {}
+
+    def power(j: int, k: int) -> M:
         if (j, k) not in cache:
-            cache[(j, k)] = Polynomial.constant(nvars, 1.0) if k == 0 else power(j, k - 1) * subs[j]
+            cache[(j, k)] = unit if k == 0 else power(j, k - 1) * subs[j]
         return cache[(j, k)]
 
     images = []
     for row in exps:
-        img = Polynomial.constant(nvars, 1.0)
+        img = unit
         for j in np.flatnonzero(row):
             img = img * power(int(j), int(row[j]))
         images.append(img)
