@@ -13,7 +13,7 @@ from jsonschema import Draft202012Validator
 import nnsos.poly.batch as batch_module
 from nnsos.analysis.multipliers import sos_times, sos_times_all
 from nnsos.check.binding import bind_certificate
-from nnsos.check.identity import gram_poly, read_batch, read_gram
+from nnsos.check.identity import read_batch, read_gram
 from nnsos.check.serialize import batch_to_dict
 from nnsos.examples import get_example
 from nnsos.poly.batch import PolyBatch
@@ -229,7 +229,7 @@ def test_level_polynomial_hidden_in_a_family_rejected(msd_global, tmp_path):
         nd = stack.pop()
         leaf = nd["gram"] if nd["op"] == "gram" and nd["gram"]["block"] == "P" else None
         stack += nd.get("terms", []) + ([nd["term"]] if "term" in nd else [])
-    v = gram_poly(*read_gram(leaf, cert["nvars"], "P"))
+    v = Polynomial.from_gram(*read_gram(leaf, cert["nvars"], "P"))
     genuine = bind_certificate(cert, problem.loop, region=[], claimed=[v], label="decrease")
     assert genuine["ok"], genuine["reason"]
     fam = _family(cert)

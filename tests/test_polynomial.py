@@ -113,6 +113,16 @@ def test_product(data) -> None:
         assert pq.degree <= p.degree + q.degree
 
 
+def test_from_gram_is_the_quadratic_form_of_the_basis() -> None:
+    x, y = Polynomial.variables(2)
+    basis = np.array([[0, 0], [1, 0], [0, 1]])
+    q = np.array([[1.0, 1.0, 0.0], [1.0, 1.0, -2.0], [0.0, -2.0, 4.0]])
+    expected = 1 + 2 * x + x ** 2 - 4 * x * y + 4 * y ** 2
+    assert (Polynomial.from_gram(basis, q) - expected).is_zero()
+    # an asymmetric Q gives the form of its symmetric part
+    assert (Polynomial.from_gram(basis[1:], np.array([[0.0, 3.0], [-1.0, 0.0]])) - 2 * x * y).is_zero()
+
+
 @SETTINGS
 @given(st.data(), st.integers(0, 4))
 def test_power(data, k: int) -> None:

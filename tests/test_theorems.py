@@ -14,7 +14,7 @@ import pytest
 
 from nnsos.analysis.sequential_sdp import build_problem_a
 from nnsos.check.binding import bind_certificate
-from nnsos.check.identity import gram_poly, read_batch, read_gram
+from nnsos.check.identity import read_batch, read_gram
 from nnsos.check.recheck import recheck
 from nnsos.check.serialize import batch_to_dict, certificate_to_dict, poly_from_dict, poly_to_dict
 from nnsos.check.theorems import linear_terms
@@ -89,7 +89,7 @@ def _flip(node: dict, nvars: int) -> dict:
 def _expanded(node: dict, nvars: int) -> dict:
     """A ``compose`` of one Gram leaf replaced by the polynomial it equals (same value, no successor map)."""
     basis, q = read_gram(node["term"]["gram"], nvars, "V")
-    return {"op": "const", "poly": poly_to_dict(gram_poly(basis, q).compose([poly_from_dict(s) for s in node["subs"]]))}
+    return {"op": "const", "poly": poly_to_dict(Polynomial.from_gram(basis, q).compose([poly_from_dict(s) for s in node["subs"]]))}
 
 
 def _compose(nd: dict, sign: float) -> bool:
@@ -260,7 +260,7 @@ def _free_sign(node: dict, nvars: int) -> dict:
                  "term": {"op": "gram", "gram": {"block": node["blocks"][0], "basis": node["basis"], "Q": node["Q"][0]}}}
         return {"op": "sum", "terms": [family, _free_sign(first, nvars)]}
     basis, q = read_gram(node["term"]["gram"], nvars, "sigma")
-    p = gram_poly(basis, q)
+    p = Polynomial.from_gram(basis, q)
     leaf = {"op": "linear", "exponents": p.exps.tolist(), "scale": [1.0] * p.nterms, "values": p.coefs.tolist(),
             "nonneg": [False] * p.nterms, "vars": ["forged"]}
     return {**node, "term": leaf}

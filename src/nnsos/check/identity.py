@@ -76,11 +76,6 @@ def read_batch(d: dict, where: str) -> PolyBatch:
                                 offsets.size - 1, table=table)
 
 
-def gram_poly(basis: np.ndarray, q: np.ndarray) -> Polynomial:
-    s, n = basis.shape
-    return Polynomial.from_terms((basis[:, None, :] + basis[None, :, :]).reshape(s * s, n), q.ravel(), nvars=n)
-
-
 def read_gram(d: dict, nvars: int, where: str) -> tuple[np.ndarray, np.ndarray]:
     basis = _exps(d["basis"], nvars, f"{where}.basis")
     q = read_floats(d["Q"], f"{where}.Q")
@@ -177,7 +172,7 @@ class _Evaluator:
             g = node["gram"]
             basis, q = read_gram(g, self.nvars, f"{self.where}.gram[{g.get('block')}]")
             self.grams.append((str(g.get("block")), basis, q))
-            return gram_poly(basis, q), gram_poly(basis, np.abs(q)), gram_poly(basis, (q != 0) * 1.0)
+            return Polynomial.from_gram(basis, q), Polynomial.from_gram(basis, np.abs(q)), Polynomial.from_gram(basis, (q != 0) * 1.0)
         if op == "gram_times":  # sum_k (nu^T Q_k nu) P_k, vectorised over k
             where = f"{self.where}.gram_times"
             basis = _exps(node["basis"], self.nvars, f"{where}.basis")
@@ -263,8 +258,8 @@ def check_identity(con: dict, nvars: int, label: str) -> dict:
                     problems.append(f"Gram matrix {block} is not proven PSD (min eigenvalue {lam:.3g}; no lifting is tried)")
         if con["kind"] == "sos":
             basis, q = read_gram(con["remainder"], nvars, f"{where}.remainder")
-            value, mag = value - gram_poly(basis, q), mag + gram_poly(basis, np.abs(q))
-            count = count + gram_poly(basis, (q != 0) * 1.0)
+            value, mag = value - Polynomial.from_gram(basis, q), mag + Polynomial.from_gram(basis, np.abs(q))
+            count = count + Polynomial.from_gram(basis, (q != 0) * 1.0)
         counts = _coef_map(count)
         eta = 2.0 ** -1074  # products below the normal range have an absolute, not a relative, error
         resid = _coef_map(value)

@@ -17,7 +17,7 @@ import numpy as np
 
 from nnsos.check.binding import binding_failures, bind_to_loop, rebuild_sets
 from nnsos.check.falsify import RebuiltProblem, Uncheckable, resimulate, state_function
-from nnsos.check.identity import Unsound, check_identity, gram_poly, read_floats, read_gram, read_poly
+from nnsos.check.identity import Unsound, check_identity, read_floats, read_gram, read_poly
 from nnsos.errors import InputError
 from nnsos.models.semialgebraic import SuccessorSets
 from nnsos.poly.polynomial import Polynomial
@@ -91,7 +91,7 @@ def _binding(data: dict, certs: dict) -> dict:
             for key, want, blocks in (("lyapunov", v_c, LYAPUNOV_BLOCKS), ("region", r_c, REGION_BLOCKS)):
                 if block in blocks and out[key] is None:
                     basis, q = read_gram(node["gram"], len(cvars), f"certificate.{label}.{block}")
-                    err = np.inf if want is None else (gram_poly(basis, q) - want).max_abs_coef()
+                    err = np.inf if want is None else (Polynomial.from_gram(basis, q) - want).max_abs_coef()
                     out[key] = bool(err <= 1e-8 * max(1.0, want.max_abs_coef() if want is not None else 0.0))
                     out["max_difference"] = max(out["max_difference"], float(err))
             if node.get("op") == "linear" and node.get("vars") == ["gamma"]:

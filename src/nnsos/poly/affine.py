@@ -84,10 +84,7 @@ class GramLeaf(Expr):
     block: int
 
     def evaluate(self, x, gram, mode="value"):
-        q = _num(gram(self.block), mode)
-        s, n = self.basis.shape
-        exps = (self.basis[:, None, :] + self.basis[None, :, :]).reshape(s * s, n)
-        return Polynomial.from_terms(exps, q.ravel(), nvars=n)
+        return Polynomial.from_gram(self.basis, _num(gram(self.block), mode))
 
 
 @dataclass(frozen=True, eq=False)
@@ -100,10 +97,7 @@ class FixedGramLeaf(Expr):
     name: str
 
     def evaluate(self, x, gram, mode="value"):
-        q = _num(self.q, mode)
-        s, n = self.basis.shape
-        exps = (self.basis[:, None, :] + self.basis[None, :, :]).reshape(s * s, n)
-        return Polynomial.from_terms(exps, q.ravel(), nvars=n)
+        return Polynomial.from_gram(self.basis, _num(self.q, mode))
 
 
 @dataclass(frozen=True, eq=False)

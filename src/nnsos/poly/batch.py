@@ -20,7 +20,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from nnsos.errors import PolynomialInvariantError
-from nnsos.poly.polynomial import Polynomial, combine_terms, monomial_values, unique_rows
+from nnsos.poly.polynomial import Polynomial, combine_terms, monomial_values, pair_exponents, unique_rows
 
 CHUNK_ENTRIES = 1 << 21
 """Exponent entries (rows times variables) materialised at once in :meth:`PolyBatch.gram_times`."""
@@ -166,7 +166,7 @@ class PolyBatch:
         if q.shape != (len(self), s, s) + coefs.shape[1:]:
             raise PolynomialInvariantError(f"gram_times: expected Gram matrices of shape "
                                            f"{(len(self), s, s) + coefs.shape[1:]}, got {q.shape}")
-        pair = (basis[:, None, :] + basis[None, :, :]).reshape(s * s, self.nvars)
+        pair = pair_exponents(basis)
         qflat = q.reshape((len(self), s * s) + q.shape[3:])
         owner, rest = self.owner, coefs.shape[1:]
         step = max(1, CHUNK_ENTRIES // max(1, s * s * self.nvars))

@@ -18,7 +18,7 @@ import numpy as np
 from nnsos.poly.affine import (ComposeExpr, ConstExpr, Expr, FixedGramLeaf, FunctionalExpr, GramLeaf, GramProvider,
                                GramTimesExpr, LinearLeaf, MulExpr, ProductExpr, ScaleExpr, SumExpr)
 from nnsos.poly.basis import row_positions
-from nnsos.poly.polynomial import Polynomial, monomial_images, unique_rows
+from nnsos.poly.polynomial import Polynomial, monomial_images, pair_exponents, unique_rows
 
 MODES = ("value", "abs", "count")
 """The columns of a :class:`Channels` from :func:`evaluate_modes`, in order."""
@@ -100,10 +100,6 @@ class Channels:
         return out
 
 
-def _pairs(basis: np.ndarray) -> np.ndarray:
-    s, n = basis.shape
-    return (basis[:, None, :] + basis[None, :, :]).reshape(s * s, n)
-
 
 def _gram_times(node: GramTimesExpr, gram: GramProvider) -> Channels:
     """``sum_k (nu^T Q_k nu) P_k`` in every mode (the terms of :meth:`~nnsos.poly.batch.PolyBatch.gram_times`,
@@ -125,7 +121,7 @@ def evaluate_modes(expr: Expr, x: np.ndarray, gram: GramProvider) -> Channels:
         return Channels.from_terms(expr.basis, _modes(expr.scale * x[expr.index]))
     if isinstance(expr, (GramLeaf, FixedGramLeaf)):
         q = gram(expr.block) if isinstance(expr, GramLeaf) else expr.q
-        return Channels.from_terms(_pairs(np.asarray(expr.basis, dtype=np.int64)), _modes(np.asarray(q).ravel()))
+        return Channels.from_terms(pair_exponents(expr.basis), _modes(np.asarray(q).ravel()))
     if isinstance(expr, GramTimesExpr):
         return _gram_times(expr, gram)
     if isinstance(expr, SumExpr):

@@ -171,6 +171,12 @@ class Polynomial:
         return cls(e, c, check=False)
 
     @classmethod
+    def from_gram(cls, basis: np.ndarray, q: np.ndarray) -> "Polynomial":
+        """``nu^T Q nu`` for the monomials ``nu`` (rows of ``basis``) and a square ``Q`` (any numbers: the checks
+        also expand ``|Q|`` and ``Q != 0``)."""
+        return cls.from_terms(pair_exponents(basis), np.asarray(q, dtype=np.float64).ravel(), nvars=basis.shape[1])
+
+    @classmethod
     def zero(cls, nvars: int) -> "Polynomial":
         """The zero polynomial in ``nvars`` variables."""
         return cls(np.zeros((0, nvars), dtype=np.int64), np.zeros(0), check=False)
@@ -461,6 +467,14 @@ class Multiplicative(Protocol):
 
 
 M = TypeVar("M", bound=Multiplicative)
+
+
+def pair_exponents(basis: np.ndarray) -> np.ndarray:
+    """Exponents of the products ``nu_a nu_b`` of the rows of ``basis``, row ``a s + b`` (the entry ``Q[a, b]`` of a
+    flattened Gram matrix of side ``s``)."""
+    basis = np.asarray(basis, dtype=np.int64)
+    s, n = basis.shape
+    return (basis[:, None, :] + basis[None, :, :]).reshape(s * s, n)
 
 
 def monomial_images(exps: np.ndarray, subs: Sequence[M], nvars: int, one: M | None = None) -> list[M]:

@@ -37,7 +37,7 @@ import numpy as np
 from nnsos.poly.affine import Expr, FixedGramLeaf, GramTimesExpr
 from nnsos.poly.basis import contains_rows, gram_support, row_positions
 from nnsos.poly.channels import evaluate_modes
-from nnsos.poly.polynomial import Polynomial, unique_rows
+from nnsos.poly.polynomial import Polynomial, pair_exponents, unique_rows
 from nnsos.solvers.standard_form import svec_indices
 from nnsos.sos.program import SOSProgram, live_rows
 
@@ -153,7 +153,7 @@ def _residual_matrix(basis: np.ndarray, exps: np.ndarray, mags: np.ndarray) -> n
     """Symmetric ``R`` with ``nu^T R nu`` having coefficient magnitudes ``mags`` on ``exps`` (diagonal first)."""
     s, n = basis.shape
     r = np.zeros((s, s))
-    pair_exps = (basis[:, None, :] + basis[None, :, :]).reshape(s * s, n)
+    pair_exps = pair_exponents(basis)
     ii, jj = np.divmod(np.arange(s * s), s)
     upper = ii <= jj
     pair_exps, ii, jj = pair_exps[upper], ii[upper], jj[upper]
@@ -185,9 +185,9 @@ def check_certificate(program: SOSProgram, x: np.ndarray | None) -> CertificateR
         if con.block is not None:  # kind "sos"
             blk = con.block
             q = grams[blk.id]
-            resid = value - _gram_poly(blk.basis, q)
-            total = absval + _gram_poly(blk.basis, np.abs(q))
-            counts = count + _gram_poly(blk.basis, (q != 0).astype(float))
+            resid = value - Polynomial.from_gram(blk.basis, q)
+            total = absval + Polynomial.from_gram(blk.basis, np.abs(q))
+            counts = count + Polynomial.from_gram(blk.basis, (q != 0).astype(float))
             checks.append(_check_sos(con.name, blk.basis, q, resid, total, counts))
         elif con.kind == "nonneg":
             zero = np.zeros((1, program.nvars), dtype=np.int64)
@@ -227,11 +227,6 @@ def fixed_grams(expr: Expr) -> list[FixedGramLeaf]:
         stack.extend(getattr(e, "terms", ()))
         stack.extend(getattr(e, name) for name in ("term", "factor") if hasattr(e, name))
     return out
-
-
-def _gram_poly(basis: np.ndarray, q: np.ndarray) -> Polynomial:
-    s, n = basis.shape
-    return Polynomial.from_terms((basis[:, None, :] + basis[None, :, :]).reshape(s * s, n), q.ravel(), nvars=n)
 
 
 def _check_sos(name: str, basis: np.ndarray, q: np.ndarray, resid: Polynomial, total: Polynomial,

@@ -87,6 +87,13 @@ class _Var:
     side: int = 0  # "psd": the side of its Gram blocks (one block, or a batch of equal blocks)
 
 
+def svec_terms(basis: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The monomial ``nu_i nu_j`` and the factor (1 on the diagonal, ``sqrt(2)`` off it) of each ``svec`` entry of a
+    Gram block on ``basis``: ``nu^T Q nu = sum_k scale_k svec(Q)_k monos_k``."""
+    rows, cols = svec_indices(basis.shape[0])
+    return basis[rows] + basis[cols], np.where(rows == cols, 1.0, SQRT2)
+
+
 def live_rows(q: np.ndarray) -> np.ndarray:
     """Indices of the rows of ``q`` that are not identically zero (a zero row and column add nothing to
     ``nu^T Q nu``, so PSD-ness, margins and the Gram support are decided on the remaining principal sub-matrix)."""
@@ -155,10 +162,8 @@ class SOSProgram:
         start = self._new("psd", s * (s + 1) // 2, name, s)
         block = GramBlock(len(self.blocks), name, basis, start, remainder)
         self.blocks.append(block)
-        rows, cols = svec_indices(s)
-        mono = basis[rows] + basis[cols]
-        scale = np.where(rows == cols, 1.0, SQRT2)
-        idx = np.arange(start, start + rows.size)
+        mono, scale = svec_terms(basis)
+        idx = np.arange(start, start + scale.size)
         poly = AffinePoly.from_leaf(mono, idx, scale, self.ndec, GramLeaf(basis, block.id))
         self.gram_polys[block.id] = poly
         return poly, block
@@ -193,8 +198,7 @@ class SOSProgram:
         start = self._new("psd", k * nsvec, names[0], s)
         first = len(self.blocks)
         self.blocks.extend(GramBlock(first + i, nm, basis, start + i * nsvec, False) for i, nm in enumerate(names))
-        rows, cols = svec_indices(s)
-        total = self._times_rows(basis[rows] + basis[cols], np.where(rows == cols, 1.0, SQRT2), polys, start)
+        total = self._times_rows(*svec_terms(basis), polys, start)
         expr = GramTimesExpr(basis, polys, tuple(range(first, first + k)),
                              None if factors is None else tuple(tuple(f) for f in factors))
         return AffinePoly(total.exps, total.A, total.b, expr)
