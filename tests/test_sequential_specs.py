@@ -2,6 +2,7 @@
 and every level it is asked gives the program a build from scratch gives (issue 16, item 5)."""
 from __future__ import annotations
 
+import os
 import pickle
 from dataclasses import replace
 
@@ -99,3 +100,28 @@ def test_the_runner_counts_the_level_free_build(sat_lqr):
         spec = run.prepare(ProblemA(sq))
         assert spec.free is not None and trace.timing["build_s"] > 0 and trace.sdps == 0
         assert run.one(spec, 0.1) is not None and trace.sdps == 1
+
+
+def test_workers_get_each_problem_once_and_answer_as_the_main_process(sat_lqr):
+    """With a pool, the calls of a line search carry only the path of the problem's file: the pickle of a call is
+    a few hundred bytes, the answers are those of the main process, and the previous problem's file is deleted."""
+    sets, sq = sat_lqr
+    levels = [0.05, 0.1, 1e4]
+    with Evaluator(1) as pool:
+        alone = Runner(sets, SequentialOptions(workers=1), "clarabel", {}, Trace(), pool, None)
+        want = alone.many(alone.prepare(ProblemA(sq)), levels)
+    with Evaluator(2) as pool:
+        run = Runner(sets, SequentialOptions(workers=2), "clarabel", {}, Trace(), pool, None)
+        spec = run.prepare(ProblemA(sq))
+        shared = run.oracle(spec)
+        assert run.oracle(spec) is shared and len(pickle.dumps(shared)) < 1000
+        assert len(pickle.dumps(spec)) > 10_000
+        got = run.many(spec, levels)
+        assert [s is None for s in got] == [s is None for s in want] == [False, False, True]
+        assert all(g.alpha == w.alpha and np.array_equal(g.solution.x, w.solution.x) for g, w in zip(got[:2], want[:2]))
+        path = shared.path
+        assert path is not None and os.path.exists(path)
+        run.many(run.prepare(ProblemA(sq)), levels[:2])
+        assert not os.path.exists(path)
+    with pytest.raises(pickle.PicklingError):
+        pickle.dumps(Evaluator(1).share(len))

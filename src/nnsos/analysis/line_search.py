@@ -7,10 +7,46 @@ exactly the one of the sequential search; only the wall time changes.
 """
 from __future__ import annotations
 
+import os
+import pickle
+import shutil
+import tempfile
 from concurrent.futures import ProcessPoolExecutor
 from typing import Callable, Generic, TypeVar
 
 T = TypeVar("T")
+
+_LOADED: dict[str, Callable] = {}
+"""The shared function a worker process loaded last (one: the previous one is freed before the next is read)."""
+
+
+class Shared(Generic[T]):
+    """A function of many pool calls (a line search's oracle with its problem data) that reaches each worker
+    process once instead of with every call.
+
+    In the process that made it (:meth:`Evaluator.share`) it holds the function; pickled, it is the path of the
+    file that process wrote once, and a worker reads that file at its first call and keeps it for the next."""
+
+    def __init__(self, fn: Callable[[float], T], path: str | None = None) -> None:
+        self._fn: Callable[[float], T] | None = fn
+        self.path = path
+
+    def __getstate__(self) -> dict:
+        if self.path is None:
+            raise pickle.PicklingError("Shared: a function Evaluator.share did not write cannot leave its process")
+        return {"path": self.path}
+
+    def __setstate__(self, state: dict) -> None:
+        self._fn, self.path = None, state["path"]
+
+    def __call__(self, point: float) -> T:
+        if self._fn is None:
+            if self.path not in _LOADED:
+                _LOADED.clear()
+                with open(str(self.path), "rb") as f:
+                    _LOADED[str(self.path)] = pickle.load(f)
+            self._fn = _LOADED[str(self.path)]
+        return self._fn(point)
 
 
 class Evaluator(Generic[T]):
@@ -19,15 +55,35 @@ class Evaluator(Generic[T]):
     def __init__(self, workers: int = 1) -> None:
         self.workers = max(1, int(workers))
         self._pool: ProcessPoolExecutor | None = None
+        self._dir: str | None = None
 
     def __enter__(self) -> "Evaluator[T]":
         if self.workers > 1:
             self._pool = ProcessPoolExecutor(max_workers=self.workers)
+            self._dir = tempfile.mkdtemp(prefix="nnsos-shared-")
         return self
 
     def __exit__(self, *exc) -> None:
         if self._pool is not None:
             self._pool.shutdown(cancel_futures=True)
+        if self._dir is not None:
+            shutil.rmtree(self._dir, ignore_errors=True)
+
+    def share(self, fn: Callable[[float], T]) -> Shared[T]:
+        """``fn`` for many :meth:`map` calls: with a pool, pickled once to a file (streamed, so the process never
+        holds the pickle in memory) that each worker reads once; without one, ``fn`` itself."""
+        if self._dir is None:
+            return Shared(fn)
+        fd, path = tempfile.mkstemp(suffix=".pickle", dir=self._dir)
+        with os.fdopen(fd, "wb") as f:
+            pickle.dump(fn, f, protocol=pickle.HIGHEST_PROTOCOL)
+        return Shared(fn, path)
+
+    @staticmethod
+    def release(shared: Shared) -> None:
+        """Delete the file of a shared function no call will need again."""
+        if shared.path is not None and os.path.exists(shared.path):
+            os.unlink(shared.path)
 
     def map(self, fn: Callable[[float], T], points: list[float]) -> list[T]:
         """``[fn(p) for p in points]``, in parallel where possible."""

@@ -20,7 +20,7 @@ import numpy as np
 
 from nnsos.analysis.initial import initial_sigma_q, iqc_start
 from nnsos.errors import InputError
-from nnsos.analysis.line_search import Evaluator, bisection
+from nnsos.analysis.line_search import Evaluator, Shared, bisection
 from nnsos.analysis.options import SequentialOptions
 from nnsos.analysis.claim import Claim, Proof, SearchClock
 from nnsos.analysis.progress import Emitter, ProgressFn
@@ -138,6 +138,7 @@ class Runner:
         """The first step of each problem's next adaptive line search: the last step it accepted."""
         budget = opts.time_budget_s
         self.deadline = None if budget is None else time.perf_counter() + budget
+        self._oracle: tuple[ProblemA | ProblemB, Shared[Attempt]] | None = None
 
     def expired(self) -> bool:
         """The time budget is spent (never, without one)."""
@@ -157,9 +158,20 @@ class Runner:
         self.trace.timing["build_s"] += time.perf_counter() - t0
         return out
 
+    def oracle(self, spec: ProblemA | ProblemB) -> Shared[Attempt]:
+        """:func:`attempt` on ``spec`` as one function shared with the workers: the problem's data (its level-free
+        part the largest) reach each worker once per problem, not with every level; the previous problem's file
+        is deleted (Algorithm 1 never returns to a problem once it has moved to the next)."""
+        if self._oracle is None or self._oracle[0] is not spec:
+            if self._oracle is not None:
+                self.pool.release(self._oracle[1])
+            self._oracle = (spec, self.pool.share(partial(attempt, self.sets, self.opts, self.solver, self.sopts,
+                                                          spec)))
+        return self._oracle[1]
+
     def many(self, spec: ProblemA | ProblemB, alphas: list[float]) -> list[Step | None]:
         self.event("try", spec.kind, f"solving alpha {', '.join(f'{a:.5g}' for a in alphas)}", alphas=list(alphas))
-        out = self.pool.map(partial(attempt, self.sets, self.opts, self.solver, self.sopts, spec), alphas)
+        out = self.pool.map(self.oracle(spec), alphas)
         for _, key, timing in out:
             self.trace.count(key, timing)
         return [step for step, _, _ in out]
