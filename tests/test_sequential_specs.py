@@ -12,7 +12,7 @@ import pytest
 from nnsos.analysis import sequential_specs
 from nnsos.analysis.initial import initial_sigma_q
 from nnsos.analysis.sequential import Runner, SequentialOptions, Trace
-from nnsos.analysis.line_search import Evaluator
+from nnsos.analysis.line_search import Evaluator, Shared
 from nnsos.analysis.sequential_sdp import (FixedMultipliers, GrowObjective, Previous, SDPShape, build_problem_a,
                                           build_problem_b)
 from nnsos.analysis.sequential_specs import ProblemA, ProblemB, prepared
@@ -119,9 +119,20 @@ def test_workers_get_each_problem_once_and_answer_as_the_main_process(sat_lqr):
         got = run.many(spec, levels)
         assert [s is None for s in got] == [s is None for s in want] == [False, False, True]
         assert all(g.alpha == w.alpha and np.array_equal(g.solution.x, w.solution.x) for g, w in zip(got[:2], want[:2]))
-        path = shared.path
-        assert path is not None and os.path.exists(path)
+        assert isinstance(shared, Shared) and os.path.exists(shared.path)
         run.many(run.prepare(ProblemA(sq)), levels[:2])
-        assert not os.path.exists(path)
-    with pytest.raises(pickle.PicklingError):
-        pickle.dumps(Evaluator(1).share(len))
+        assert not os.path.exists(shared.path)
+    assert Evaluator(1).share(len) is len  # no pool: the function itself
+
+
+def test_a_problem_that_cannot_be_written_travels_with_each_call(monkeypatch):
+    from nnsos.analysis import line_search
+
+    def full_disk(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    with Evaluator(2) as pool:
+        monkeypatch.setattr(line_search.pickle, "dump", full_disk)
+        fn = pool.share(abs)
+        assert fn is abs and os.listdir(pool._dir) == []
+        assert pool.map(fn, [-1.0, -2.0]) == [1.0, 2.0]

@@ -27,13 +27,11 @@ class Shared(Generic[T]):
     In the process that made it (:meth:`Evaluator.share`) it holds the function; pickled, it is the path of the
     file that process wrote once, and a worker reads that file at its first call and keeps it for the next."""
 
-    def __init__(self, fn: Callable[[float], T], path: str | None = None) -> None:
+    def __init__(self, fn: Callable[[float], T], path: str) -> None:
         self._fn: Callable[[float], T] | None = fn
         self.path = path
 
     def __getstate__(self) -> dict:
-        if self.path is None:
-            raise pickle.PicklingError("Shared: a function Evaluator.share did not write cannot leave its process")
         return {"path": self.path}
 
     def __setstate__(self, state: dict) -> None:
@@ -43,9 +41,9 @@ class Shared(Generic[T]):
         if self._fn is None:
             if self.path not in _LOADED:
                 _LOADED.clear()
-                with open(str(self.path), "rb") as f:
-                    _LOADED[str(self.path)] = pickle.load(f)
-            self._fn = _LOADED[str(self.path)]
+                with open(self.path, "rb") as f:
+                    _LOADED[self.path] = pickle.load(f)
+            self._fn = _LOADED[self.path]
         return self._fn(point)
 
 
@@ -69,21 +67,26 @@ class Evaluator(Generic[T]):
         if self._dir is not None:
             shutil.rmtree(self._dir, ignore_errors=True)
 
-    def share(self, fn: Callable[[float], T]) -> Shared[T]:
-        """``fn`` for many :meth:`map` calls: with a pool, pickled once to a file (streamed, so the process never
-        holds the pickle in memory) that each worker reads once; without one, ``fn`` itself."""
+    def share(self, fn: Callable[[float], T]) -> Callable[[float], T]:
+        """``fn`` for many :meth:`map` calls: with a pool, a :class:`Shared` pickled once to a file (streamed, so
+        the process never holds the pickle in memory) that each worker reads once; without a pool, or where the
+        file cannot be written, ``fn`` itself (then each call carries it, as any function :meth:`map` gets)."""
         if self._dir is None:
-            return Shared(fn)
+            return fn
         fd, path = tempfile.mkstemp(suffix=".pickle", dir=self._dir)
-        with os.fdopen(fd, "wb") as f:
-            pickle.dump(fn, f, protocol=pickle.HIGHEST_PROTOCOL)
+        try:
+            with os.fdopen(fd, "wb") as f:
+                pickle.dump(fn, f, protocol=pickle.HIGHEST_PROTOCOL)
+        except OSError:  # a full or read-only temporary directory: the slower way, not a failure
+            os.unlink(path)
+            return fn
         return Shared(fn, path)
 
     @staticmethod
-    def release(shared: Shared) -> None:
-        """Delete the file of a shared function no call will need again."""
-        if shared.path is not None and os.path.exists(shared.path):
-            os.unlink(shared.path)
+    def release(fn: Callable[[float], T]) -> None:
+        """Delete the file of a shared function no call will need again (nothing for a plain function)."""
+        if isinstance(fn, Shared) and fn.path is not None and os.path.exists(fn.path):
+            os.unlink(fn.path)
 
     def map(self, fn: Callable[[float], T], points: list[float]) -> list[T]:
         """``[fn(p) for p in points]``, in parallel where possible."""

@@ -15,12 +15,13 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field, replace
 from functools import cached_property, partial
+from typing import Callable
 
 import numpy as np
 
 from nnsos.analysis.initial import initial_sigma_q, iqc_start
 from nnsos.errors import InputError
-from nnsos.analysis.line_search import Evaluator, Shared, bisection
+from nnsos.analysis.line_search import Evaluator, bisection
 from nnsos.analysis.options import SequentialOptions
 from nnsos.analysis.claim import Claim, Proof, SearchClock
 from nnsos.analysis.progress import Emitter, ProgressFn
@@ -138,7 +139,7 @@ class Runner:
         """The first step of each problem's next adaptive line search: the last step it accepted."""
         budget = opts.time_budget_s
         self.deadline = None if budget is None else time.perf_counter() + budget
-        self._oracle: tuple[ProblemA | ProblemB, Shared[Attempt]] | None = None
+        self._oracle: tuple[ProblemA | ProblemB, Callable[[float], Attempt]] | None = None
 
     def expired(self) -> bool:
         """The time budget is spent (never, without one)."""
@@ -158,7 +159,7 @@ class Runner:
         self.trace.timing["build_s"] += time.perf_counter() - t0
         return out
 
-    def oracle(self, spec: ProblemA | ProblemB) -> Shared[Attempt]:
+    def oracle(self, spec: ProblemA | ProblemB) -> Callable[[float], Attempt]:
         """:func:`attempt` on ``spec`` as one function shared with the workers: the problem's data (its level-free
         part the largest) reach each worker once per problem, not with every level; the previous problem's file
         is deleted (Algorithm 1 never returns to a problem once it has moved to the next)."""

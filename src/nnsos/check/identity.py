@@ -76,6 +76,11 @@ def read_batch(d: dict, where: str) -> PolyBatch:
                                 offsets.size - 1, table=table)
 
 
+def _gram_modes(basis: np.ndarray, q: np.ndarray) -> tuple[Polynomial, Polynomial, Polynomial]:
+    """``nu^T Q nu`` with ``Q``, ``|Q|`` and ``Q != 0``: the value, magnitudes and term counts of a Gram form."""
+    return Polynomial.from_gram(basis, q), Polynomial.from_gram(basis, np.abs(q)), Polynomial.from_gram(basis, q != 0)
+
+
 def read_gram(d: dict, nvars: int, where: str) -> tuple[np.ndarray, np.ndarray]:
     basis = _exps(d["basis"], nvars, f"{where}.basis")
     q = read_floats(d["Q"], f"{where}.Q")
@@ -172,7 +177,7 @@ class _Evaluator:
             g = node["gram"]
             basis, q = read_gram(g, self.nvars, f"{self.where}.gram[{g.get('block')}]")
             self.grams.append((str(g.get("block")), basis, q))
-            return Polynomial.from_gram(basis, q), Polynomial.from_gram(basis, np.abs(q)), Polynomial.from_gram(basis, (q != 0) * 1.0)
+            return _gram_modes(basis, q)
         if op == "gram_times":  # sum_k (nu^T Q_k nu) P_k, vectorised over k
             where = f"{self.where}.gram_times"
             basis = _exps(node["basis"], self.nvars, f"{where}.basis")
@@ -258,8 +263,8 @@ def check_identity(con: dict, nvars: int, label: str) -> dict:
                     problems.append(f"Gram matrix {block} is not proven PSD (min eigenvalue {lam:.3g}; no lifting is tried)")
         if con["kind"] == "sos":
             basis, q = read_gram(con["remainder"], nvars, f"{where}.remainder")
-            value, mag = value - Polynomial.from_gram(basis, q), mag + Polynomial.from_gram(basis, np.abs(q))
-            count = count + Polynomial.from_gram(basis, (q != 0) * 1.0)
+            q_value, q_mag, q_count = _gram_modes(basis, q)
+            value, mag, count = value - q_value, mag + q_mag, count + q_count
         counts = _coef_map(count)
         eta = 2.0 ** -1074  # products below the normal range have an absolute, not a relative, error
         resid = _coef_map(value)

@@ -100,7 +100,6 @@ class Channels:
         return out
 
 
-
 def _gram_times(node: GramTimesExpr, gram: GramProvider) -> Channels:
     """``sum_k (nu^T Q_k nu) P_k`` in every mode (the terms of :meth:`~nnsos.poly.batch.PolyBatch.gram_times`,
     every mode's product at once)."""
