@@ -3,9 +3,10 @@
 A line search asks one specification at many levels, in this process or in the workers of
 :class:`~nnsos.analysis.line_search.Evaluator`. :func:`prepared` builds the level-free part of its program once
 (:class:`~nnsos.analysis.sequential_sdp.LevelFree`: ``V``, the multipliers and their terms, about four fifths of a
-build) and the specification carries it, pickled, to every worker; each level then builds only the terms of ``q = alpha - sigma_q`` and the remainders on a copy
-(issue "line searches that do not rebuild"). :func:`dataclasses.replace` keeps the part, so a growth variant of
-problem B shares it.
+build) and the specification carries it, pickled once per problem to each worker
+(:meth:`~nnsos.analysis.line_search.Evaluator.share`); each level then builds only the terms of
+``q = alpha - sigma_q`` and the remainders on a copy (issue "line searches that do not rebuild").
+:func:`dataclasses.replace` keeps the part, so a growth variant of problem B shares it.
 
 Guarantee: ``spec.build(sets, alpha, shape)`` is the program :func:`~nnsos.analysis.sequential_sdp.build_problem_a`
 (resp. ``build_problem_b``) builds from scratch, the same data in the same order, prepared or not

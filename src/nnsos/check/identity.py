@@ -26,6 +26,7 @@ import numpy as np
 
 from nnsos.errors import InputError
 from nnsos.poly.batch import PolyBatch
+from nnsos.poly.channels import gram_modes
 from nnsos.poly.polynomial import Polynomial
 
 EPS = float(np.finfo(float).eps)
@@ -74,11 +75,6 @@ def read_batch(d: dict, where: str) -> PolyBatch:
         raise InputError(f"result.json: {where}: offsets, index, monomials and coefficients do not match")
     return PolyBatch.from_terms(n, index, coefs, np.repeat(np.arange(offsets.size - 1), np.diff(offsets)),
                                 offsets.size - 1, table=table)
-
-
-def _gram_modes(basis: np.ndarray, q: np.ndarray) -> tuple[Polynomial, Polynomial, Polynomial]:
-    """``nu^T Q nu`` with ``Q``, ``|Q|`` and ``Q != 0``: the value, magnitudes and term counts of a Gram form."""
-    return Polynomial.from_gram(basis, q), Polynomial.from_gram(basis, np.abs(q)), Polynomial.from_gram(basis, q != 0)
 
 
 def read_gram(d: dict, nvars: int, where: str) -> tuple[np.ndarray, np.ndarray]:
@@ -177,7 +173,7 @@ class _Evaluator:
             g = node["gram"]
             basis, q = read_gram(g, self.nvars, f"{self.where}.gram[{g.get('block')}]")
             self.grams.append((str(g.get("block")), basis, q))
-            return _gram_modes(basis, q)
+            return gram_modes(basis, q)
         if op == "gram_times":  # sum_k (nu^T Q_k nu) P_k, vectorised over k
             where = f"{self.where}.gram_times"
             basis = _exps(node["basis"], self.nvars, f"{where}.basis")
@@ -263,7 +259,7 @@ def check_identity(con: dict, nvars: int, label: str) -> dict:
                     problems.append(f"Gram matrix {block} is not proven PSD (min eigenvalue {lam:.3g}; no lifting is tried)")
         if con["kind"] == "sos":
             basis, q = read_gram(con["remainder"], nvars, f"{where}.remainder")
-            q_value, q_mag, q_count = _gram_modes(basis, q)
+            q_value, q_mag, q_count = gram_modes(basis, q)
             value, mag, count = value - q_value, mag + q_mag, count + q_count
         counts = _coef_map(count)
         eta = 2.0 ** -1074  # products below the normal range have an absolute, not a relative, error

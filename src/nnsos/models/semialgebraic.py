@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from nnsos.errors import InputError
+from nnsos.errors import EquilibriumError, InputError
 from nnsos.models.bounds import interval_bounds
 from nnsos.models.loop import NeuralLoop
 from nnsos.poly.polynomial import Polynomial
@@ -34,21 +34,15 @@ def _exact_zero_constant(p: Polynomial, what: str, must_vanish: bool) -> Polynom
     as ``1e-17`` instead of ``0``; left in, they create monomials no SOS remainder can match.
     """
     c = p.coefficient([0] * p.nvars)
-    if abs(c) <= SNAP_TOL:
-        return p - c if c else p
     if must_vanish:
-        from nnsos.errors import EquilibriumError
-
-        raise EquilibriumError(f"{what} is {c:.3g} at the equilibrium instead of 0")
-    return p
+        _vanishing(c, what)
+    return p - c if c and abs(c) <= SNAP_TOL else p
 
 
 def _vanishing(c: float, what: str) -> None:
     """A value that must be 0 at the equilibrium: rounding-level (``SNAP_TOL``) is snapped by the caller, more
     is an ``EquilibriumError``."""
     if abs(c) > SNAP_TOL:
-        from nnsos.errors import EquilibriumError
-
         raise EquilibriumError(f"{what} is {c:.3g} at the equilibrium instead of 0")
 
 

@@ -93,6 +93,16 @@ def row_positions(haystack: np.ndarray, needles: np.ndarray) -> np.ndarray:
     return where[inverse[haystack.shape[0]:]]
 
 
+def values_on(haystack: np.ndarray, values: np.ndarray, needles: np.ndarray) -> np.ndarray:
+    """``values[i]`` of the row ``i`` of ``haystack`` (distinct rows) equal to each row of ``needles``, zeros where
+    none is: the coefficients of a polynomial (``values`` one per term, or one row of columns) on other
+    monomials."""
+    idx = row_positions(haystack, needles)
+    out = np.zeros((idx.size,) + values.shape[1:])
+    out[idx >= 0] = values[idx[idx >= 0]]
+    return out
+
+
 def contains_rows(haystack: np.ndarray, needles: np.ndarray) -> np.ndarray:
     """Boolean mask: which rows of ``needles`` occur in ``haystack``."""
     if needles.shape[0] == 0:

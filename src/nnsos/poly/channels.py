@@ -17,7 +17,7 @@ import numpy as np
 
 from nnsos.poly.affine import (ComposeExpr, ConstExpr, Expr, FixedGramLeaf, FunctionalExpr, GramLeaf, GramProvider,
                                GramTimesExpr, LinearLeaf, MulExpr, ProductExpr, ScaleExpr, SumExpr)
-from nnsos.poly.basis import row_positions
+from nnsos.poly.basis import values_on
 from nnsos.poly.polynomial import Polynomial, monomial_images, pair_exponents, unique_rows
 
 MODES = ("value", "abs", "count")
@@ -28,6 +28,13 @@ def _modes(values: np.ndarray) -> np.ndarray:
     """``values`` as the columns of :data:`MODES`: themselves, magnitudes, 1 per non-zero."""
     values = np.asarray(values, dtype=float)
     return np.stack([values, np.abs(values), (values != 0).astype(float)], axis=-1)
+
+
+def gram_modes(basis: np.ndarray, q: np.ndarray) -> tuple[Polynomial, Polynomial, Polynomial]:
+    """``nu^T Q nu`` in every mode of :data:`MODES`: with ``Q``, ``|Q|`` and ``Q != 0`` (a remainder's value,
+    magnitudes and term counts, which an identity's check subtracts resp. adds)."""
+    value, mag, count = (Polynomial.from_gram(basis, m) for m in np.moveaxis(_modes(q), -1, 0))
+    return value, mag, count
 
 
 class Channels:
@@ -94,10 +101,7 @@ class Channels:
 
     def on(self, exps: np.ndarray) -> np.ndarray:
         """The coefficient rows at the monomials ``exps`` (zeros where absent), shape ``(len(exps), k)``."""
-        idx = row_positions(self.exps, exps)
-        out = np.zeros((idx.size, self.coefs.shape[1]))
-        out[idx >= 0] = self.coefs[idx[idx >= 0]]
-        return out
+        return values_on(self.exps, self.coefs, exps)
 
 
 def _gram_times(node: GramTimesExpr, gram: GramProvider) -> Channels:

@@ -35,8 +35,8 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from nnsos.poly.affine import Expr, FixedGramLeaf, GramTimesExpr
-from nnsos.poly.basis import contains_rows, gram_support, row_positions
-from nnsos.poly.channels import evaluate_modes
+from nnsos.poly.basis import contains_rows, gram_support, values_on
+from nnsos.poly.channels import evaluate_modes, gram_modes
 from nnsos.poly.polynomial import Polynomial, pair_exponents, unique_rows
 from nnsos.solvers.standard_form import svec_indices
 from nnsos.sos.program import SOSProgram, live_rows
@@ -185,9 +185,8 @@ def check_certificate(program: SOSProgram, x: np.ndarray | None) -> CertificateR
         if con.block is not None:  # kind "sos"
             blk = con.block
             q = grams[blk.id]
-            resid = value - Polynomial.from_gram(blk.basis, q)
-            total = absval + Polynomial.from_gram(blk.basis, np.abs(q))
-            counts = count + Polynomial.from_gram(blk.basis, (q != 0).astype(float))
+            q_value, q_abs, q_count = gram_modes(blk.basis, q)
+            resid, total, counts = value - q_value, absval + q_abs, count + q_count
             checks.append(_check_sos(con.name, blk.basis, q, resid, total, counts))
         elif con.kind == "nonneg":
             zero = np.zeros((1, program.nvars), dtype=np.int64)
@@ -257,8 +256,4 @@ def _check_sos(name: str, basis: np.ndarray, q: np.ndarray, resid: Polynomial, t
 
 def _coefs_on(poly: Polynomial, exps: np.ndarray) -> np.ndarray:
     """Coefficients of ``poly`` on the rows ``exps`` (0 where absent), vectorised."""
-    out = np.zeros(exps.shape[0])
-    idx = row_positions(poly.exps, exps)
-    hit = idx >= 0
-    out[hit] = poly.coefs[idx[hit]]
-    return out
+    return values_on(poly.exps, poly.coefs, exps)
